@@ -1,0 +1,553 @@
+"""Policies and networks of the Quadratic Q-network (Wang, Li & Chan 2019, eq. 3, 6, 7 and Fig. 1)."""
+
+import math
+from typing import Any
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.policies import BaseModel, BasePolicy
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, CombinedExtractor, FlattenExtractor
+from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
+from torch import nn
+from torch.nn import functional as F
+
+CONTROL_ERROR_KEY = "control_error"
+CONTROL_ERROR_RATE_KEY = "control_error_rate"
+ACTION_NETS = ("auto", "pid", "mlp")
+M_STRUCTURES = ("full", "diagonal")
+PID_HEADS = ("a_max", "beta_sen", "t_trs")
+
+
+def has_control_error(observation_space: spaces.Space) -> bool:
+    """Whether an observation space follows the PID observation contract (a Dict with the control-error keys)."""
+    return (
+        isinstance(observation_space, spaces.Dict)
+        and CONTROL_ERROR_KEY in observation_space.spaces
+        and CONTROL_ERROR_RATE_KEY in observation_space.spaces
+    )
+
+
+def pid_action(
+    control_error: th.Tensor,
+    control_error_rate: th.Tensor,
+    a_max: th.Tensor,
+    beta_sen: th.Tensor,
+    t_trs: th.Tensor,
+    error_to_action: th.Tensor,
+    action_zero: th.Tensor | float = 0.0,
+    range_pos: th.Tensor | float = 1.0,
+    range_neg: th.Tensor | float = 1.0,
+) -> th.Tensor:
+    """
+    The PID-shaped action of the paper's action network, in the normalised action box.
+
+    ``a_tmp = f(Δs) / T_trs² + f'(Δs) / T_trs`` (eq. 6), one term per error channel, mapped onto the action
+    dimensions by ``error_to_action``; ``a = a_max · tanh(β_sen · a_tmp)`` (eq. 7), shifted so that ``a_tmp = 0``
+    gives the physical zero action and scaled by the room left in the box on the side of its sign.
+
+    :param control_error: Δs, shape (batch, n_errors)
+    :param control_error_rate: f'(Δs), shape (batch, n_errors)
+    :param a_max: maximum action as a fraction of the room in the box, in (0, 1), shape (batch, n_actions)
+    :param beta_sen: sensitivity, > 0, shape (batch, n_actions)
+    :param t_trs: transition time, > 0, shape (batch, n_errors)
+    :param error_to_action: (n_actions, n_errors) matrix that sums error channels into action dimensions
+    :param action_zero: the physical zero action in the normalised box, shape (n_actions,)
+    :param range_pos: room in the box above ``action_zero``
+    :param range_neg: room in the box below ``action_zero``
+    :return: the action μ(s), shape (batch, n_actions), inside [-1, 1]
+    """
+    a_tmp = (control_error / t_trs**2 + control_error_rate / t_trs) @ error_to_action.T  # eq. 6
+    room = th.where(a_tmp >= 0, range_pos, range_neg)
+    return action_zero + room * a_max * th.tanh(beta_sen * a_tmp)  # eq. 7
+
+
+class StackedMLP(nn.Module):
+    """
+    Several MLPs with the same hidden layers, evaluated together as one batched network.
+
+    Each layer is one ``baddbmm`` over the stacked weights of all sub-networks: at the batch sizes of the paper the
+    cost of an update is set by operator dispatch, not arithmetic, so fewer and larger ops are faster. Output layers
+    are padded to the largest output size. Each sub-network is initialised as ``nn.Linear`` would initialise it.
+
+    :param in_dim: input size, shared by all sub-networks
+    :param net_arch: hidden layer sizes, shared by all sub-networks
+    :param out_dims: output size of each sub-network
+    :param activation_fn: activation between layers
+    """
+
+    def __init__(self, in_dim: int, net_arch: list[int], out_dims: list[int], activation_fn: type[nn.Module]) -> None:
+        super().__init__()
+        self.n_nets = len(out_dims)
+        self.out_dims = list(out_dims)
+        sizes = [in_dim, *net_arch, max(out_dims)]
+        self.weights = nn.ParameterList()
+        self.biases = nn.ParameterList()
+        for fan_in, fan_out in zip(sizes[:-1], sizes[1:], strict=True):
+            bound = 1.0 / math.sqrt(fan_in)
+            self.weights.append(nn.Parameter(th.empty(self.n_nets, fan_in, fan_out).uniform_(-bound, bound)))
+            self.biases.append(nn.Parameter(th.empty(self.n_nets, 1, fan_out).uniform_(-bound, bound)))
+        self.activation = activation_fn()
+
+    def forward(self, x: th.Tensor) -> list[th.Tensor]:
+        """
+        :param x: input, shape (batch, in_dim)
+        :return: one output per sub-network, shape (batch, out_dim)
+        """
+        hidden = x.unsqueeze(0).expand(self.n_nets, -1, -1)
+        last = len(self.weights) - 1
+        for i, (weight, bias) in enumerate(zip(self.weights, self.biases, strict=True)):
+            hidden = th.baddbmm(bias, hidden, weight)
+            if i < last:
+                hidden = self.activation(hidden)
+        return [hidden[k, :, :out_dim] for k, out_dim in enumerate(self.out_dims)]
+
+
+class QuadraticQNetwork(BaseModel):
+    """
+    Q(s, a) = (μ(s) − a)ᵀ M(s) (μ(s) − a) + V(s) (paper eq. 3), in the normalised action box.
+
+    M(s) = −½ L(s) L(s)ᵀ with L lower-triangular and a positive diagonal (softplus + ``m_diag_min``), so M is negative
+    definite and max_a Q(s, a) = Q(s, μ(s)) = V(s). Softplus grows linearly, not exponentially: the exploding-L-diagonal
+    failure of NAF implementations that use ``exp`` does not arise from the parameterisation.
+
+    The action network μ is either the paper's PID network (three MLPs for a_max, β_sen, T_trs, combined by eq. 6-7)
+    or a plain MLP with a tanh output (NAF, Gu et al. 2016). Both keep μ inside the box, so V(s') really is the max.
+    For more than one action dimension with ``m_structure="full"``, μ inside the box is not the box-constrained argmax
+    of Q when the unconstrained one lies outside; ``m_structure="diagonal"`` makes the two coincide.
+
+    :param observation_space: Observation space
+    :param action_space: Action space (Box)
+    :param features_extractor: Features extractor shared by all heads
+    :param features_dim: Number of features
+    :param net_arch: Hidden layers of each head: ``{"m": [...], "value": [...], "mu": [...]}``; ``"mu"`` is the MLP
+        action network, or each of the three PID networks unless ``"a_max"``, ``"beta_sen"``, ``"t_trs"`` are given
+    :param activation_fn: Activation function
+    :param action_net: ``"pid"`` or ``"mlp"`` (resolved from ``"auto"`` by the policy)
+    :param m_structure: ``"full"`` (lower-triangular L) or ``"diagonal"``
+    :param m_diag_min: Lower bound of L's diagonal, so that M stays strictly negative definite
+    :param pid_t_trs_min: Lower bound of the transition time T_trs (keeps eq. 6 away from division by zero)
+    :param pid_error_to_action: (n_actions, n_errors) map of error channels to action dimensions; ``None`` sums all
+        channels into the single action when there is one, or pairs channel i with action i when the counts match
+    :param normalize_images: Whether to normalize images or not, dividing by 255.0
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Box,
+        features_extractor: BaseFeaturesExtractor,
+        features_dim: int,
+        net_arch: dict[str, list[int]],
+        activation_fn: type[nn.Module] = nn.ReLU,
+        action_net: str = "pid",
+        m_structure: str = "full",
+        m_diag_min: float = 1e-3,
+        pid_t_trs_min: float = 0.1,
+        pid_error_to_action: list[list[float]] | None = None,
+        normalize_images: bool = True,
+    ) -> None:
+        super().__init__(observation_space, action_space, features_extractor=features_extractor, normalize_images=normalize_images)
+        self.action_dim = int(np.prod(action_space.shape))
+        self.action_net = action_net
+        self.m_structure = m_structure
+        self.m_diag_min = m_diag_min
+        self.pid_t_trs_min = pid_t_trs_min
+        self.features_dim = features_dim
+        self._build_m_layout()
+
+        out_dims = {"m": self.n_l_entries, "value": 1}
+        if action_net == "pid":
+            n_errors = int(np.prod(observation_space[CONTROL_ERROR_KEY].shape))
+            out_dims.update(a_max=self.action_dim, beta_sen=self.action_dim, t_trs=n_errors)
+            self.register_buffer("error_to_action", self._error_to_action_matrix(pid_error_to_action, n_errors))
+            self._register_action_zero(action_space)
+        else:
+            out_dims["mu"] = self.action_dim
+        self.head_names = list(out_dims)
+        # Heads with the same hidden layers are evaluated as one stacked network.
+        groups: dict[tuple[int, ...], list[str]] = {}
+        for name in self.head_names:
+            groups.setdefault(tuple(net_arch[name]), []).append(name)
+        self.groups = list(groups.values())
+        self.head_nets = nn.ModuleList(
+            StackedMLP(features_dim, list(arch), [out_dims[name] for name in names], activation_fn)
+            for arch, names in groups.items()
+        )
+
+    def _build_m_layout(self) -> None:
+        n = self.action_dim
+        if self.m_structure == "diagonal" or n == 1:
+            self.n_l_entries = n
+            self.diagonal = True
+            return
+        self.diagonal = False
+        rows, cols = th.tril_indices(n, n)
+        self.n_l_entries = len(rows)
+        # Scatter matrix from the packed lower-triangular entries to the flattened n×n L.
+        scatter = th.zeros(self.n_l_entries, n * n)
+        scatter[th.arange(self.n_l_entries), rows * n + cols] = 1.0
+        self.register_buffer("l_scatter", scatter)
+        self.register_buffer("l_diag_mask", rows == cols)
+
+    def _error_to_action_matrix(self, matrix: list[list[float]] | None, n_errors: int) -> th.Tensor:
+        if matrix is not None:
+            result = th.as_tensor(matrix, dtype=th.float32)
+            if result.shape != (self.action_dim, n_errors):
+                raise ValueError(
+                    f"pid_error_to_action must have shape (n_actions, n_errors) = ({self.action_dim}, {n_errors}), "
+                    f"got {tuple(result.shape)}"
+                )
+            return result
+        if self.action_dim == 1:
+            return th.ones(1, n_errors)
+        if self.action_dim == n_errors:
+            return th.eye(n_errors)
+        raise ValueError(
+            f"The PID action network cannot map {n_errors} control-error channels onto {self.action_dim} action "
+            "dimensions by itself: pass policy_kwargs=dict(pid_error_to_action=...) with an (n_actions, n_errors) matrix"
+        )
+
+    def _register_action_zero(self, action_space: spaces.Box) -> None:
+        low, high = action_space.low.flatten(), action_space.high.flatten()
+        # The physical zero action in the normalised box (centre when zero is outside the bounds).
+        zero = np.where((low < 0) & (high > 0), 2.0 * (0.0 - low) / (high - low) - 1.0, 0.0)
+        self.register_buffer("action_zero", th.as_tensor(zero, dtype=th.float32))
+        self.register_buffer("range_pos", th.as_tensor(1.0 - zero, dtype=th.float32))
+        self.register_buffer("range_neg", th.as_tensor(1.0 + zero, dtype=th.float32))
+
+    def heads(self, obs: PyTorchObs) -> dict[str, th.Tensor]:
+        """Raw outputs of every head (before the positivity transforms)."""
+        features = self.extract_features(obs, self.features_extractor)
+        outputs: dict[str, th.Tensor] = {}
+        for names, net in zip(self.groups, self.head_nets, strict=True):
+            outputs.update(zip(names, net(features), strict=True))
+        return outputs
+
+    def pid_terms(self, heads: dict[str, th.Tensor]) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
+        """a_max ∈ (0, 1), β_sen > 0 and T_trs ≥ ``pid_t_trs_min`` from the raw PID heads."""
+        a_max = th.sigmoid(heads["a_max"])
+        beta_sen = F.softplus(heads["beta_sen"]) + 1e-4
+        t_trs = self.pid_t_trs_min + F.softplus(heads["t_trs"])
+        return a_max, beta_sen, t_trs
+
+    def mu_from_heads(self, obs: PyTorchObs, heads: dict[str, th.Tensor]) -> th.Tensor:
+        """The greedy action μ(s) in [-1, 1]."""
+        if self.action_net == "mlp":
+            return th.tanh(heads["mu"])
+        a_max, beta_sen, t_trs = self.pid_terms(heads)
+        control_error = obs[CONTROL_ERROR_KEY].flatten(1).float()  # type: ignore[index]
+        control_error_rate = obs[CONTROL_ERROR_RATE_KEY].flatten(1).float()  # type: ignore[index]
+        return pid_action(
+            control_error,
+            control_error_rate,
+            a_max,
+            beta_sen,
+            t_trs,
+            self.error_to_action,
+            self.action_zero,
+            self.range_pos,
+            self.range_neg,
+        )
+
+    def l_matrix(self, l_raw: th.Tensor) -> th.Tensor:
+        """L(s), lower-triangular with a diagonal ≥ ``m_diag_min``; shape (batch, n) when diagonal, else (batch, n, n)."""
+        if self.diagonal:
+            return F.softplus(l_raw) + self.m_diag_min
+        entries = th.where(self.l_diag_mask, F.softplus(l_raw) + self.m_diag_min, l_raw)
+        return (entries @ self.l_scatter).view(-1, self.action_dim, self.action_dim)
+
+    def m_from_l(self, l_mat: th.Tensor) -> th.Tensor:
+        """M = −½ L Lᵀ, shape (batch, n, n)."""
+        if self.diagonal:
+            return th.diag_embed(-0.5 * l_mat**2)
+        return -0.5 * l_mat @ l_mat.transpose(1, 2)
+
+    def advantage(self, l_mat: th.Tensor, mu: th.Tensor, actions: th.Tensor) -> th.Tensor:
+        """(μ − a)ᵀ M (μ − a) = −½ ‖Lᵀ(μ − a)‖², shape (batch, 1)."""
+        delta = mu - actions
+        if self.diagonal:
+            projected = l_mat * delta
+        else:
+            projected = (l_mat.transpose(1, 2) @ delta.unsqueeze(-1)).squeeze(-1)
+        return -0.5 * (projected**2).sum(dim=1, keepdim=True)
+
+    def forward(self, obs: PyTorchObs, actions: th.Tensor, freeze_mu: bool = False) -> dict[str, th.Tensor]:
+        """
+        Every quantity of eq. 3 for a batch.
+
+        :param obs: Observations
+        :param actions: Actions in the normalised box, shape (batch, n_actions)
+        :param freeze_mu: Detach μ, so that only M and V receive gradients (paper's pre-training)
+        :return: dict with ``q``, ``value``, ``mu`` and ``l`` (the factor of M)
+        """
+        heads = self.heads(obs)
+        mu = self.mu_from_heads(obs, heads)
+        if freeze_mu:
+            mu = mu.detach()
+        l_mat = self.l_matrix(heads["m"])
+        value = heads["value"]
+        q = self.advantage(l_mat, mu, actions.flatten(1)) + value  # eq. 3
+        return {"q": q, "value": value, "mu": mu, "l": l_mat}
+
+    def state_value(self, obs: PyTorchObs) -> th.Tensor:
+        """V(s) = max_a Q(s, a), shape (batch, 1)."""
+        return self.heads(obs)["value"]
+
+    def mu(self, obs: PyTorchObs) -> th.Tensor:
+        """The greedy action μ(s) in the normalised box, shape (batch, n_actions)."""
+        return self.mu_from_heads(obs, self.heads(obs))
+
+    def m_matrix(self, obs: PyTorchObs) -> th.Tensor:
+        """M(s), negative definite, shape (batch, n_actions, n_actions)."""
+        return self.m_from_l(self.l_matrix(self.heads(obs)["m"]))
+
+    def sub_network_parameters(self, name: str) -> list[th.Tensor]:
+        """Views of the parameters of one head (``"m"``, ``"value"``, ``"mu"``, ``"a_max"``, ...), for inspection."""
+        for names, net in zip(self.groups, self.head_nets, strict=True):
+            if name in names:
+                k = names.index(name)
+                return [w[k] for w in net.weights] + [b[k] for b in net.biases]
+        raise KeyError(f"Unknown head {name!r}, expected one of {self.head_names}")
+
+
+class QuadQPolicy(BasePolicy):
+    """
+    Policy of QuadQ: the quadratic Q-network, its target, and the greedy action μ(s).
+
+    The inspection methods ``q_value``, ``state_value``, ``mu`` and ``m_matrix`` work in the normalised action box
+    [-1, 1]ⁿ (``scale_action`` / ``unscale_action`` convert); ``predict`` returns μ(s) in the env's action space.
+
+    :param observation_space: Observation space (Box or Dict)
+    :param action_space: Action space (must be a Box)
+    :param lr_schedule: Learning rate schedule (could be constant)
+    :param net_arch: Hidden layers, one list for every sub-network or a dict with keys among ``"m"``, ``"value"``,
+        ``"mu"`` (the MLP action network, and the default of each PID network) and ``"a_max"``, ``"beta_sen"``,
+        ``"t_trs"``. Default ``[64, 64]`` (two hidden layers, paper Fig. 1).
+    :param activation_fn: Activation function
+    :param action_net: ``"pid"`` (paper §3.2), ``"mlp"`` (NAF) or ``"auto"``: ``"pid"`` when the observation is a Dict
+        with ``"control_error"`` and ``"control_error_rate"``, ``"mlp"`` otherwise
+    :param m_structure: ``"full"`` or ``"diagonal"`` M (identical when there is one action dimension)
+    :param m_diag_min: Lower bound of the diagonal of L (M = −½ L Lᵀ)
+    :param pid_t_trs_min: Lower bound of the PID transition time T_trs
+    :param pid_error_to_action: (n_actions, n_errors) matrix mapping error channels to actions (see ``pid_action``)
+    :param features_extractor_class: Features extractor; ``None`` picks ``CombinedExtractor`` for Dict observations
+        and ``FlattenExtractor`` otherwise
+    :param features_extractor_kwargs: Keyword arguments to pass to the features extractor
+    :param normalize_images: Whether to normalize images or not, dividing by 255.0
+    :param optimizer_class: The optimizer to use, ``th.optim.Adam`` by default (paper)
+    :param optimizer_kwargs: Additional keyword arguments, excluding the learning rate, to pass to the optimizer
+    """
+
+    q_net: QuadraticQNetwork
+    q_net_target: QuadraticQNetwork
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Box,
+        lr_schedule: Schedule,
+        net_arch: list[int] | dict[str, list[int]] | None = None,
+        activation_fn: type[nn.Module] = nn.ReLU,
+        action_net: str = "auto",
+        m_structure: str = "full",
+        m_diag_min: float = 1e-3,
+        pid_t_trs_min: float = 0.1,
+        pid_error_to_action: list[list[float]] | None = None,
+        features_extractor_class: type[BaseFeaturesExtractor] | None = None,
+        features_extractor_kwargs: dict[str, Any] | None = None,
+        normalize_images: bool = True,
+        optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
+        optimizer_kwargs: dict[str, Any] | None = None,
+    ) -> None:
+        if not isinstance(action_space, spaces.Box):
+            raise TypeError(f"QuadQPolicy needs a Box action space, got {type(action_space).__name__}")
+        if features_extractor_class is None:
+            features_extractor_class = CombinedExtractor if isinstance(observation_space, spaces.Dict) else FlattenExtractor
+        if optimizer_kwargs is None:
+            # One fused multi-tensor Adam step: fewer ops per update.
+            optimizer_kwargs = {"foreach": True}
+        super().__init__(
+            observation_space,
+            action_space,
+            features_extractor_class,
+            features_extractor_kwargs,
+            optimizer_class=optimizer_class,
+            optimizer_kwargs=optimizer_kwargs,
+            squash_output=True,
+            normalize_images=normalize_images,
+        )
+        self.action_net = self._resolve_action_net(action_net, observation_space)
+        if m_structure not in M_STRUCTURES:
+            raise ValueError(f"m_structure must be one of {M_STRUCTURES}, got {m_structure!r}")
+        if not m_diag_min > 0:
+            raise ValueError(f"m_diag_min must be > 0 (M must stay negative definite), got {m_diag_min}")
+        if not pid_t_trs_min > 0:
+            raise ValueError(f"pid_t_trs_min must be > 0, got {pid_t_trs_min}")
+        self.net_arch = net_arch
+        self.activation_fn = activation_fn
+        self.net_args = {
+            "observation_space": self.observation_space,
+            "action_space": self.action_space,
+            "net_arch": self._resolve_net_arch(net_arch),
+            "activation_fn": activation_fn,
+            "action_net": self.action_net,
+            "m_structure": m_structure,
+            "m_diag_min": m_diag_min,
+            "pid_t_trs_min": pid_t_trs_min,
+            "pid_error_to_action": pid_error_to_action,
+            "normalize_images": normalize_images,
+        }
+        self._build(lr_schedule)
+
+    @staticmethod
+    def _resolve_action_net(action_net: str, observation_space: spaces.Space) -> str:
+        if action_net not in ACTION_NETS:
+            raise ValueError(f"action_net must be one of {ACTION_NETS}, got {action_net!r}")
+        if action_net == "auto":
+            return "pid" if has_control_error(observation_space) else "mlp"
+        if action_net == "pid" and not has_control_error(observation_space):
+            raise ValueError(
+                f'action_net="pid" needs a Dict observation space with the keys "{CONTROL_ERROR_KEY}" and '
+                f'"{CONTROL_ERROR_RATE_KEY}" (the Δs and f\'(Δs) of paper eq. 6); got {observation_space}. '
+                'Use action_net="mlp" for other observations.'
+            )
+        return action_net
+
+    def _resolve_net_arch(self, net_arch: list[int] | dict[str, list[int]] | None) -> dict[str, list[int]]:
+        heads = ("m", "value", "mu", *PID_HEADS)
+        if net_arch is None:
+            net_arch = [64, 64]
+        if isinstance(net_arch, list | tuple):
+            return {name: list(net_arch) for name in heads}
+        if not isinstance(net_arch, dict):
+            raise TypeError(f"net_arch must be a list of layer sizes or a dict of them, got {type(net_arch).__name__}")
+        unknown = set(net_arch) - set(heads)
+        if unknown:
+            raise ValueError(f"Unknown net_arch keys {sorted(unknown)}; allowed: {list(heads)}")
+        default = list(net_arch.get("mu", [64, 64]))
+        resolved = {name: list(net_arch.get(name, [64, 64])) for name in ("m", "value", "mu")}
+        resolved.update({name: list(net_arch.get(name, default)) for name in PID_HEADS})
+        return resolved
+
+    def _build(self, lr_schedule: Schedule) -> None:
+        self.q_net = self.make_q_net()
+        self.q_net_target = self.make_q_net()
+        self.q_net_target.load_state_dict(self.q_net.state_dict())
+        self.q_net_target.set_training_mode(False)
+        self.optimizer = self.optimizer_class(  # type: ignore[call-arg]
+            self.q_net.parameters(),
+            lr=lr_schedule(1),
+            **self.optimizer_kwargs,
+        )
+
+    def make_q_net(self) -> QuadraticQNetwork:
+        # Make sure we always have separate networks for features extractors etc
+        net_args = self._update_features_extractor(self.net_args, features_extractor=None)
+        return QuadraticQNetwork(**net_args).to(self.device)
+
+    def forward(self, obs: PyTorchObs, deterministic: bool = True) -> th.Tensor:
+        return self._predict(obs, deterministic=deterministic)
+
+    def _predict(self, observation: PyTorchObs, deterministic: bool = True) -> th.Tensor:
+        # The policy is the greedy action μ(s) either way: exploration is the action noise added by the algorithm.
+        return self.q_net.mu(observation)
+
+    def _as_obs_tensor(self, obs: PyTorchObs | np.ndarray | dict[str, np.ndarray]) -> PyTorchObs:
+        if isinstance(obs, th.Tensor) or (isinstance(obs, dict) and all(isinstance(v, th.Tensor) for v in obs.values())):
+            return obs
+        return self.obs_to_tensor(obs)[0]  # type: ignore[arg-type]
+
+    def q_value(self, obs: PyTorchObs | np.ndarray, actions: th.Tensor | np.ndarray) -> th.Tensor:
+        """
+        Q(s, a) of eq. 3, shape (batch, 1).
+
+        :param obs: Observations (tensors, or numpy as returned by the env)
+        :param actions: Actions in the normalised box [-1, 1], shape (batch, n_actions)
+        """
+        actions = th.as_tensor(actions, dtype=th.float32, device=self.device).reshape(-1, self.q_net.action_dim)
+        return self.q_net(self._as_obs_tensor(obs), actions)["q"]
+
+    def state_value(self, obs: PyTorchObs | np.ndarray) -> th.Tensor:
+        """V(s) = max_a Q(s, a), shape (batch, 1)."""
+        return self.q_net.state_value(self._as_obs_tensor(obs))
+
+    def mu(self, obs: PyTorchObs | np.ndarray) -> th.Tensor:
+        """The greedy action μ(s) in the normalised box [-1, 1], shape (batch, n_actions)."""
+        return self.q_net.mu(self._as_obs_tensor(obs))
+
+    def m_matrix(self, obs: PyTorchObs | np.ndarray) -> th.Tensor:
+        """M(s), negative definite, shape (batch, n_actions, n_actions)."""
+        return self.q_net.m_matrix(self._as_obs_tensor(obs))
+
+    def set_training_mode(self, mode: bool) -> None:
+        """
+        Put the policy in either training or evaluation mode.
+
+        :param mode: if true, set to training mode, else set to evaluation mode
+        """
+        self.q_net.set_training_mode(mode)
+        self.training = mode
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(
+            dict(
+                net_arch=self.net_arch,
+                activation_fn=self.activation_fn,
+                action_net=self.action_net,
+                m_structure=self.net_args["m_structure"],
+                m_diag_min=self.net_args["m_diag_min"],
+                pid_t_trs_min=self.net_args["pid_t_trs_min"],
+                pid_error_to_action=self.net_args["pid_error_to_action"],
+                lr_schedule=self._dummy_schedule,  # dummy lr schedule, not needed for loading policy alone
+                optimizer_class=self.optimizer_class,
+                optimizer_kwargs=self.optimizer_kwargs,
+                features_extractor_class=self.features_extractor_class,
+                features_extractor_kwargs=self.features_extractor_kwargs,
+            )
+        )
+        return data
+
+
+MlpPolicy = QuadQPolicy
+
+
+class MultiInputPolicy(QuadQPolicy):
+    """QuadQ policy for Dict observations (``CombinedExtractor``); identical to ``QuadQPolicy`` on a Dict space."""
+
+    def __init__(
+        self,
+        observation_space: spaces.Dict,
+        action_space: spaces.Box,
+        lr_schedule: Schedule,
+        net_arch: list[int] | dict[str, list[int]] | None = None,
+        activation_fn: type[nn.Module] = nn.ReLU,
+        action_net: str = "auto",
+        m_structure: str = "full",
+        m_diag_min: float = 1e-3,
+        pid_t_trs_min: float = 0.1,
+        pid_error_to_action: list[list[float]] | None = None,
+        features_extractor_class: type[BaseFeaturesExtractor] | None = CombinedExtractor,
+        features_extractor_kwargs: dict[str, Any] | None = None,
+        normalize_images: bool = True,
+        optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
+        optimizer_kwargs: dict[str, Any] | None = None,
+    ) -> None:
+        super().__init__(
+            observation_space,
+            action_space,
+            lr_schedule,
+            net_arch,
+            activation_fn,
+            action_net,
+            m_structure,
+            m_diag_min,
+            pid_t_trs_min,
+            pid_error_to_action,
+            features_extractor_class,
+            features_extractor_kwargs,
+            normalize_images,
+            optimizer_class,
+            optimizer_kwargs,
+        )

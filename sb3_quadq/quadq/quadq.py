@@ -1,0 +1,286 @@
+import math
+from typing import Any, ClassVar, TypeVar
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.noise import ActionNoise, NormalActionNoise
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, ReplayBufferSamples, Schedule
+from stable_baselines3.common.utils import polyak_update
+from torch.nn import functional as F
+
+from sb3_quadq.quadq.policies import MlpPolicy, MultiInputPolicy, QuadraticQNetwork, QuadQPolicy
+
+SelfQuadQ = TypeVar("SelfQuadQ", bound="QuadQ")
+
+LOSSES = ("mse", "huber")
+
+
+class NonFiniteTrainingError(FloatingPointError):
+    """Training produced a NaN or infinite loss or Q-value (the exploding-L failure mode of NAF)."""
+
+
+class QuadQ(OffPolicyAlgorithm):
+    """
+    Quadratic Q-network (QuadQ): Q-learning with a Q-function quadratic in the action.
+
+    Q(s, a) = (μ(s) − a)ᵀ M(s) (μ(s) − a) + V(s) with M negative definite (eq. 3), so the greedy action is μ(s) and
+    max_a Q(s', a) = V(s'): the TD target needs no maximisation. The action network μ is PID-shaped (eq. 6-7) when
+    the env provides ``control_error`` / ``control_error_rate`` observations, a plain MLP (NAF) otherwise.
+
+    Paper: Wang, Li & Chan, "Quadratic Q-network for Learning Continuous Control for Autonomous Vehicles",
+    NeurIPS 2019 ML4AD workshop. NAF: Gu et al., "Continuous Deep Q-Learning with Model-based Acceleration", 2016.
+
+    The defaults are the paper's §5.2 values (Adam, replay memory 2000, batch 64, γ 0.95, hard target update every
+    1000 steps, learning rate 0.001 as for the ramp merge). The paper gives neither the exploration noise, nor the
+    warm-up, nor the length of pre-training: ours are ``exploration_noise_std=0.1``, ``learning_starts=100`` (as SB3)
+    and ``pretrain_steps=1000`` (the first target-update period).
+
+    :param policy: The policy model to use (QuadQPolicy, MlpPolicy, MultiInputPolicy)
+    :param env: The environment to learn from (if registered in Gym, can be str)
+    :param learning_rate: learning rate for Adam, constant or a function of the remaining progress (from 1 to 0)
+    :param buffer_size: size of the replay buffer (paper: replay memory 2000)
+    :param learning_starts: how many steps of the model to collect transitions for before learning starts
+    :param batch_size: Minibatch size for each gradient update (paper: 64)
+    :param tau: the target update coefficient: 1 for a hard copy (paper), < 1 for Polyak averaging
+    :param gamma: the discount factor (paper: 0.95)
+    :param train_freq: Update the model every ``train_freq`` steps. Alternatively pass a tuple of frequency and unit
+        like ``(5, "step")`` or ``(2, "episode")``.
+    :param gradient_steps: How many gradient steps to do after each rollout (see ``train_freq``)
+        Set to ``-1`` means to do as many gradient steps as steps done in the environment during the rollout.
+    :param action_noise: the action noise type; ``None`` means Gaussian noise on μ with ``exploration_noise_std``
+    :param exploration_noise_std: standard deviation of the default Gaussian exploration noise, in the normalised
+        action box (0 disables it); ignored when ``action_noise`` is given
+    :param replay_buffer_class: Replay buffer class to use. If ``None``, it will be automatically selected.
+    :param replay_buffer_kwargs: Keyword arguments to pass to the replay buffer on creation.
+    :param optimize_memory_usage: Enable a memory efficient variant of the replay buffer
+    :param n_steps: When n_step > 1, uses n-step return (with the NStepReplayBuffer) for the TD target.
+    :param target_update_interval: update the target network every ``target_update_interval`` gradient steps;
+        ``None``: 1000 (paper) with a hard copy (``tau=1``), every step with Polyak averaging (``tau<1``)
+    :param pretrain_steps: number of initial gradient steps during which only M and V are trained and μ is frozen
+        (paper Algorithm 1 and §3.3); all weights are trained jointly afterwards
+    :param loss: ``"mse"`` (paper) or ``"huber"`` TD loss
+    :param max_grad_norm: clip the gradient norm to this value (``None``: no clipping, as the paper)
+    :param stats_window_size: Window size for the rollout logging
+    :param tensorboard_log: the log location for tensorboard (if None, no logging)
+    :param policy_kwargs: additional arguments to be passed to the policy on creation (see ``QuadQPolicy``)
+    :param verbose: Verbosity level: 0 for no output, 1 for info messages, 2 for debug messages
+    :param seed: Seed for the pseudo random generators
+    :param device: Device (cpu, cuda, ...) on which the code should be run.
+    :param _init_setup_model: Whether or not to build the network at the creation of the instance
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
+        "QuadQPolicy": QuadQPolicy,
+        "MlpPolicy": MlpPolicy,
+        "MultiInputPolicy": MultiInputPolicy,
+    }
+    policy: QuadQPolicy
+    q_net: QuadraticQNetwork
+    q_net_target: QuadraticQNetwork
+
+    def __init__(
+        self,
+        policy: str | type[QuadQPolicy],
+        env: GymEnv | str,
+        learning_rate: float | Schedule = 1e-3,
+        buffer_size: int = 2_000,
+        learning_starts: int = 100,
+        batch_size: int = 64,
+        tau: float = 1.0,
+        gamma: float = 0.95,
+        train_freq: int | tuple[int, str] = 1,
+        gradient_steps: int = 1,
+        action_noise: ActionNoise | None = None,
+        exploration_noise_std: float = 0.1,
+        replay_buffer_class: type[ReplayBuffer] | None = None,
+        replay_buffer_kwargs: dict[str, Any] | None = None,
+        optimize_memory_usage: bool = False,
+        n_steps: int = 1,
+        target_update_interval: int | None = None,
+        pretrain_steps: int = 1_000,
+        loss: str = "mse",
+        max_grad_norm: float | None = None,
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "auto",
+        _init_setup_model: bool = True,
+    ):
+        if target_update_interval is None:
+            target_update_interval = 1_000 if tau == 1.0 else 1
+        self._check_arguments(gamma, tau, pretrain_steps, target_update_interval, loss, max_grad_norm, exploration_noise_std)
+        super().__init__(
+            policy,
+            env,
+            learning_rate,
+            buffer_size,
+            learning_starts,
+            batch_size,
+            tau,
+            gamma,
+            train_freq,
+            gradient_steps,
+            action_noise=action_noise,
+            replay_buffer_class=replay_buffer_class,
+            replay_buffer_kwargs=replay_buffer_kwargs,
+            optimize_memory_usage=optimize_memory_usage,
+            n_steps=n_steps,
+            policy_kwargs=policy_kwargs,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            verbose=verbose,
+            device=device,
+            seed=seed,
+            sde_support=False,
+            # Checked below with a TypeError instead of the base class's assert.
+            supported_action_spaces=None,
+            support_multi_env=True,
+        )
+        if self.action_space is not None and not isinstance(self.action_space, spaces.Box):
+            raise TypeError(
+                f"QuadQ needs a continuous Box action space (the Q-function is quadratic in the action), "
+                f"got {self.action_space}"
+            )
+        self.target_update_interval = target_update_interval
+        self.pretrain_steps = pretrain_steps
+        self.loss = loss
+        self.max_grad_norm = max_grad_norm
+        self.exploration_noise_std = exploration_noise_std
+
+        if _init_setup_model:
+            self._setup_model()
+
+    @staticmethod
+    def _check_arguments(
+        gamma: float,
+        tau: float,
+        pretrain_steps: int,
+        target_update_interval: int,
+        loss: str,
+        max_grad_norm: float | None,
+        exploration_noise_std: float,
+    ) -> None:
+        if not 0.0 <= gamma <= 1.0:
+            raise ValueError(f"gamma must be in [0, 1], got {gamma}")
+        if not 0.0 < tau <= 1.0:
+            raise ValueError(f"tau must be in (0, 1] (1 = hard target update), got {tau}")
+        if not isinstance(pretrain_steps, int | np.integer) or pretrain_steps < 0:
+            raise ValueError(f"pretrain_steps must be an integer >= 0, got {pretrain_steps!r}")
+        if not isinstance(target_update_interval, int | np.integer) or target_update_interval < 1:
+            raise ValueError(f"target_update_interval must be an integer >= 1, got {target_update_interval!r}")
+        if loss not in LOSSES:
+            raise ValueError(f"loss must be one of {LOSSES}, got {loss!r}")
+        if max_grad_norm is not None and not max_grad_norm > 0:
+            raise ValueError(f"max_grad_norm must be > 0 or None, got {max_grad_norm}")
+        if not exploration_noise_std >= 0:
+            raise ValueError(f"exploration_noise_std must be >= 0, got {exploration_noise_std}")
+
+    def _setup_model(self) -> None:
+        super()._setup_model()
+        self._create_aliases()
+        if self.action_noise is None and self.exploration_noise_std > 0:
+            # Gaussian exploration on μ (paper §3.3), in the normalised action box.
+            n_actions = int(np.prod(self.action_space.shape))
+            self.action_noise = NormalActionNoise(np.zeros(n_actions), self.exploration_noise_std * np.ones(n_actions))
+        self._loss_fn = F.mse_loss if self.loss == "mse" else F.smooth_l1_loss
+
+    def _create_aliases(self) -> None:
+        self.q_net = self.policy.q_net
+        self.q_net_target = self.policy.q_net_target
+
+    @property
+    def pretraining(self) -> bool:
+        """Whether the next gradient step is a pre-training step (μ frozen, only M and V trained)."""
+        return self._n_updates < self.pretrain_steps
+
+    def td_target(self, replay_data: ReplayBufferSamples) -> th.Tensor:
+        """y = r + γ (1 − done) V_target(s'): the max over a' of the target Q is V_target(s') by eq. 3."""
+        discounts = replay_data.discounts if replay_data.discounts is not None else self.gamma
+        with th.no_grad():
+            next_value = self.q_net_target.state_value(replay_data.next_observations)
+            return replay_data.rewards + (1 - replay_data.dones) * discounts * next_value
+
+    def train(self, gradient_steps: int, batch_size: int = 64) -> None:
+        # Switch to train mode (this affects batch norm / dropout)
+        self.policy.set_training_mode(True)
+        # Update learning rate according to lr schedule
+        self._update_learning_rate(self.policy.optimizer)
+
+        losses = []
+        for _ in range(gradient_steps):
+            replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
+            target = self.td_target(replay_data)
+            pretraining = self.pretraining
+            out = self.q_net(replay_data.observations, replay_data.actions, freeze_mu=pretraining)
+            loss = self._loss_fn(out["q"], target)
+            loss_value = loss.item()
+            if not math.isfinite(loss_value):
+                self._raise_non_finite(loss_value, out, target)
+            losses.append(loss_value)
+
+            self.policy.optimizer.zero_grad()
+            loss.backward()
+            if self.max_grad_norm is not None:
+                th.nn.utils.clip_grad_norm_(self.q_net.parameters(), self.max_grad_norm)
+            self.policy.optimizer.step()
+            self._n_updates += 1
+            if self._n_updates % self.target_update_interval == 0:
+                polyak_update(self.q_net.parameters(), self.q_net_target.parameters(), self.tau)
+
+        if losses:
+            self._record_train_stats(np.mean(losses), out, pretraining)
+
+    def _record_train_stats(self, loss: float, out: dict[str, th.Tensor], pretraining: bool) -> None:
+        with th.no_grad():
+            l_mat = out["l"]
+            # Mean eigenvalue of M = trace(M) / n = −½ ‖L‖²_F / n.
+            m_eig_mean = -0.5 * (l_mat**2).flatten(1).sum(1).mean() / self.q_net.action_dim
+            mu_saturated = (out["mu"].abs() > 0.99).float().mean()
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/loss", loss)
+        self.logger.record("train/q_mean", out["q"].mean().item())
+        self.logger.record("train/value_mean", out["value"].mean().item())
+        self.logger.record("train/m_eigenvalue_mean", m_eig_mean.item())
+        self.logger.record("train/mu_saturated_fraction", mu_saturated.item())
+        self.logger.record("train/pretraining", int(pretraining))
+
+    def _raise_non_finite(self, loss_value: float, out: dict[str, th.Tensor], target: th.Tensor) -> None:
+        quantities = {"Q(s,a)": out["q"], "V(s)": out["value"], "mu(s)": out["mu"], "L(s)": out["l"], "TD target": target}
+        bad = [name for name, value in quantities.items() if not th.isfinite(value).all()]
+        raise NonFiniteTrainingError(
+            f"Non-finite TD loss ({loss_value}) at gradient step {self._n_updates + 1}; non-finite quantities: "
+            f"{', '.join(bad) or 'none (overflow in the loss)'}; largest |L(s)| entry: {out['l'].abs().max().item():.3g}. "
+            "Training stopped before applying the update. Lower the learning rate, set max_grad_norm or loss='huber', "
+            "or scale the rewards."
+        )
+
+    def learn(
+        self: SelfQuadQ,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 4,
+        tb_log_name: str = "QuadQ",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfQuadQ:
+        return super().learn(
+            total_timesteps=total_timesteps,
+            callback=callback,
+            log_interval=log_interval,
+            tb_log_name=tb_log_name,
+            reset_num_timesteps=reset_num_timesteps,
+            progress_bar=progress_bar,
+        )
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "q_net", "q_net_target", "_loss_fn"]
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        state_dicts = ["policy", "policy.optimizer"]
+        return state_dicts, []

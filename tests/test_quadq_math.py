@@ -1,0 +1,158 @@
+"""The maths of the quadratic Q-network: eq. 3 (Q, M ≤ 0, argmax), eq. 6-7 (PID action network)."""
+
+import math
+
+import numpy as np
+import pytest
+import torch as th
+from conftest import PointMassEnv
+from gymnasium import spaces
+from stable_baselines3.common.utils import ConstantSchedule
+
+from sb3_quadq.quadq import QuadQPolicy, pid_action
+
+
+def make_policy(obs_dim=4, n_actions=1, low=-1.0, high=1.0, **kwargs):
+    obs_space = spaces.Box(-10, 10, (obs_dim,), np.float32)
+    action_space = spaces.Box(low, high, (n_actions,), np.float32)
+    return QuadQPolicy(obs_space, action_space, ConstantSchedule(1e-3), **kwargs)
+
+
+def random_obs(n=256, obs_dim=4, seed=0):
+    return th.as_tensor(np.random.default_rng(seed).normal(0, 3, (n, obs_dim)), dtype=th.float32)
+
+
+@pytest.mark.parametrize("n_actions", [1, 2, 3])
+@pytest.mark.parametrize("m_structure", ["full", "diagonal"])
+def test_m_negative_semidefinite_and_mu_is_argmax(n_actions, m_structure):
+    th.manual_seed(0)
+    policy = make_policy(n_actions=n_actions, m_structure=m_structure)
+    obs = random_obs()
+    with th.no_grad():
+        m = policy.m_matrix(obs)
+        assert m.shape == (256, n_actions, n_actions)
+        assert th.allclose(m, m.transpose(1, 2), atol=1e-6)
+        eigenvalues = th.linalg.eigvalsh(m)
+        assert (eigenvalues <= 0).all()
+        assert (eigenvalues < 0).all(), "m_diag_min keeps M strictly negative definite"
+
+        mu = policy.mu(obs)
+        assert (mu.abs() <= 1).all()
+        value = policy.state_value(obs)
+        q_mu = policy.q_value(obs, mu)
+        assert th.allclose(q_mu, value, atol=1e-5)  # Q(s, μ(s)) = V(s)
+        for seed in range(5):
+            actions = th.as_tensor(np.random.default_rng(seed).uniform(-1, 1, (256, n_actions)), dtype=th.float32)
+            assert (policy.q_value(obs, actions) <= q_mu + 1e-6).all()
+
+
+@pytest.mark.parametrize("n_actions", [1, 2])
+def test_q_value_is_the_quadratic_form(n_actions):
+    th.manual_seed(1)
+    policy = make_policy(n_actions=n_actions)
+    obs = random_obs(8)
+    actions = th.rand(8, n_actions) * 2 - 1
+    with th.no_grad():
+        delta = (policy.mu(obs) - actions).unsqueeze(-1)
+        expected = (delta.transpose(1, 2) @ policy.m_matrix(obs) @ delta).squeeze(-1) + policy.state_value(obs)
+        assert th.allclose(policy.q_value(obs, actions), expected, atol=1e-5)
+
+
+def test_exploding_l_stays_finite():
+    """The NAF failure mode: an exp-parameterised L diagonal overflows for large pre-activations; softplus does not."""
+    policy = make_policy(n_actions=2)
+    raw = th.tensor([[80.0, 3.0, 200.0], [1e4, -1e4, 1e4]])
+    l_mat = policy.q_net.l_matrix(raw)
+    m = policy.q_net.m_from_l(l_mat)
+    assert th.isfinite(m).all()
+    assert th.allclose(th.diagonal(l_mat, dim1=1, dim2=2), th.tensor([[80.0, 200.0], [1e4, 1e4]]), rtol=1e-4)
+
+
+def test_pid_equations_hand_calculation():
+    # Two error channels summed into one action: a_tmp = 1/2² + (−0.2)/2 + 0.5/1² + 0.1/1 = 0.75 (eq. 6)
+    err, rate = th.tensor([[1.0, 0.5]]), th.tensor([[-0.2, 0.1]])
+    t_trs, a_max, beta = th.tensor([[2.0, 1.0]]), th.tensor([[0.5]]), th.tensor([[0.8]])
+    action = pid_action(err, rate, a_max, beta, t_trs, th.ones(1, 2))
+    assert action.item() == pytest.approx(0.5 * math.tanh(0.8 * 0.75))  # eq. 7: 0.26852...
+    assert action.item() == pytest.approx(0.268524783, rel=1e-6)
+    # The sign of the error sets the sign of the action.
+    assert pid_action(-err, -rate, a_max, beta, t_trs, th.ones(1, 2)).item() == pytest.approx(-action.item())
+
+
+def test_pid_asymmetric_bounds_keep_physical_zero():
+    """On [-4.5, 2.5] m/s² (ramp merge), a_tmp = 0 is zero acceleration and a_max scales the room on each side."""
+    obs_space = PointMassEnv().observation_space
+    action_space = spaces.Box(-4.5, 2.5, (1,), np.float32)
+    policy = QuadQPolicy(obs_space, action_space, ConstantSchedule(1e-3))
+    q_net = policy.q_net
+    assert policy.action_net == "pid"
+    for sign, bound in ((1.0, 2.5), (-1.0, -4.5)):
+        a_tmp = sign * 0.75
+        err, rate = th.tensor([[sign * 0.75]]), th.zeros(1, 1)
+        mu = pid_action(
+            err, rate, th.tensor([[0.5]]), th.tensor([[0.8]]), th.ones(1, 1), q_net.error_to_action,
+            q_net.action_zero, q_net.range_pos, q_net.range_neg,
+        )  # fmt: skip
+        physical = policy.unscale_action(mu.detach().numpy())
+        assert physical.item() == pytest.approx(abs(bound) * 0.5 * math.tanh(0.8 * a_tmp), rel=1e-5)
+    zero = pid_action(th.zeros(1, 1), th.zeros(1, 1), th.ones(1, 1), th.ones(1, 1), th.ones(1, 1), q_net.error_to_action,
+                      q_net.action_zero, q_net.range_pos, q_net.range_neg)  # fmt: skip
+    assert policy.unscale_action(zero.numpy()).item() == pytest.approx(0.0, abs=1e-6)
+
+
+def test_pid_network_uses_its_heads_and_stays_in_bounds():
+    env = PointMassEnv()
+    policy = QuadQPolicy(env.observation_space, env.action_space, ConstantSchedule(1e-3), action_net="auto")
+    assert policy.action_net == "pid"
+    q_net = policy.q_net
+    for scale in (0.1, 10.0, 1e6):
+        obs = {
+            "observation": th.randn(64, 2),
+            "control_error": scale * th.randn(64, 1),
+            "control_error_rate": scale * th.randn(64, 1),
+        }
+        with th.no_grad():
+            heads = q_net.heads(obs)
+            a_max, beta_sen, t_trs = q_net.pid_terms(heads)
+            assert (a_max >= 0).all() and (a_max <= 1).all()
+            assert (t_trs >= q_net.pid_t_trs_min).all()
+            if scale <= 10:  # strictly inside before float32 saturation
+                assert (a_max > 0).all() and (a_max < 1).all() and (beta_sen > 0).all()
+            expected = pid_action(
+                obs["control_error"], obs["control_error_rate"], a_max, beta_sen, t_trs, q_net.error_to_action,
+                q_net.action_zero, q_net.range_pos, q_net.range_neg,
+            )  # fmt: skip
+            mu = policy.mu(obs)
+            assert th.allclose(mu, expected)
+            assert (mu >= -1).all() and (mu <= 1).all()
+            physical = policy.unscale_action(mu.numpy())
+            assert (physical >= -2.0 - 1e-5).all() and (physical <= 1.0 + 1e-5).all()
+
+
+def test_pid_error_to_action_mapping():
+    obs_space = spaces.Dict(
+        {
+            "observation": spaces.Box(-1, 1, (3,), np.float32),
+            "control_error": spaces.Box(-1, 1, (3,), np.float32),
+            "control_error_rate": spaces.Box(-1, 1, (3,), np.float32),
+        }
+    )
+    two_actions = spaces.Box(-1, 1, (2,), np.float32)
+    with pytest.raises(ValueError, match="pid_error_to_action"):
+        QuadQPolicy(obs_space, two_actions, ConstantSchedule(1e-3))
+    with pytest.raises(ValueError, match="pid_error_to_action must have shape"):
+        QuadQPolicy(obs_space, two_actions, ConstantSchedule(1e-3), pid_error_to_action=[[1, 0], [0, 1]])
+    policy = QuadQPolicy(obs_space, two_actions, ConstantSchedule(1e-3), pid_error_to_action=[[1, 1, 0], [0, 0, 1]])
+    assert policy.q_net.error_to_action.shape == (2, 3)
+
+
+def test_net_arch_per_sub_network():
+    policy = make_policy(net_arch={"m": [32], "value": [64, 64], "mu": [16, 16]})
+    q_net = policy.q_net
+    assert len(q_net.head_nets) == 3  # one stacked network per distinct hidden layout
+    shapes = [tuple(w.shape) for w in q_net.sub_network_parameters("m")]
+    assert shapes == [(4, 32), (32, 1), (1, 32), (1, 1)]
+    same = make_policy(net_arch=[32, 32])
+    assert len(same.q_net.head_nets) == 1
+    with pytest.raises(ValueError, match="Unknown net_arch keys"):
+        make_policy(net_arch={"critic": [64]})
