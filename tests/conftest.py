@@ -1,4 +1,5 @@
 import os
+from typing import ClassVar
 
 import gymnasium as gym
 import numpy as np
@@ -19,7 +20,7 @@ class PointMassEnv(gym.Env):
     error −x and its rate −v, so a positive error calls for a positive action.
     """
 
-    metadata = {"render_modes": []}
+    metadata: ClassVar[dict] = {"render_modes": []}
 
     def __init__(self, max_steps: int = 50, dt: float = 0.1):
         self.observation_space = spaces.Dict(

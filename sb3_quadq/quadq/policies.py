@@ -1,5 +1,6 @@
 """Policies and networks of the Quadratic Q-network (Wang, Li & Chan 2019, eq. 3, 6, 7 and Fig. 1)."""
 
+import itertools
 import math
 from typing import Any
 
@@ -83,7 +84,7 @@ class StackedMLP(nn.Module):
         sizes = [in_dim, *net_arch, max(out_dims)]
         self.weights = nn.ParameterList()
         self.biases = nn.ParameterList()
-        for fan_in, fan_out in zip(sizes[:-1], sizes[1:], strict=True):
+        for fan_in, fan_out in itertools.pairwise(sizes):
             bound = 1.0 / math.sqrt(fan_in)
             self.weights.append(nn.Parameter(th.empty(self.n_nets, fan_in, fan_out).uniform_(-bound, bound)))
             self.biases.append(nn.Parameter(th.empty(self.n_nets, 1, fan_out).uniform_(-bound, bound)))
@@ -147,7 +148,9 @@ class QuadraticQNetwork(BaseModel):
         pid_error_to_action: list[list[float]] | None = None,
         normalize_images: bool = True,
     ) -> None:
-        super().__init__(observation_space, action_space, features_extractor=features_extractor, normalize_images=normalize_images)
+        super().__init__(
+            observation_space, action_space, features_extractor=features_extractor, normalize_images=normalize_images
+        )
         self.action_dim = int(np.prod(action_space.shape))
         self.action_net = action_net
         self.m_structure = m_structure
@@ -266,10 +269,7 @@ class QuadraticQNetwork(BaseModel):
     def advantage(self, l_mat: th.Tensor, mu: th.Tensor, actions: th.Tensor) -> th.Tensor:
         """(μ − a)ᵀ M (μ − a) = −½ ‖Lᵀ(μ − a)‖², shape (batch, 1)."""
         delta = mu - actions
-        if self.diagonal:
-            projected = l_mat * delta
-        else:
-            projected = (l_mat.transpose(1, 2) @ delta.unsqueeze(-1)).squeeze(-1)
+        projected = l_mat * delta if self.diagonal else (l_mat.transpose(1, 2) @ delta.unsqueeze(-1)).squeeze(-1)
         return -0.5 * (projected**2).sum(dim=1, keepdim=True)
 
     def forward(self, obs: PyTorchObs, actions: th.Tensor, freeze_mu: bool = False) -> dict[str, th.Tensor]:

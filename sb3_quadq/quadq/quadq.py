@@ -12,7 +12,7 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, ReplayB
 from stable_baselines3.common.utils import polyak_update
 from torch.nn import functional as F
 
-from sb3_quadq.quadq.policies import MlpPolicy, MultiInputPolicy, QuadraticQNetwork, QuadQPolicy
+from sb3_quadq.quadq.policies import MlpPolicy, MultiInputPolicy, QuadQPolicy, QuadraticQNetwork
 
 SelfQuadQ = TypeVar("SelfQuadQ", bound="QuadQ")
 
