@@ -67,9 +67,10 @@ class StackedMLP(nn.Module):
     """
     Several MLPs with the same hidden layers, evaluated together as one batched network.
 
-    Each layer is one ``baddbmm`` over the stacked weights of all sub-networks: at the batch sizes of the paper the
-    cost of an update is set by operator dispatch, not arithmetic, so fewer and larger ops are faster. Output layers
-    are padded to the largest output size. Each sub-network is initialised as ``nn.Linear`` would initialise it.
+    Each layer is one ``baddbmm`` over the stacked weights of all sub-networks, and all weights live in one flat
+    parameter: at the batch sizes of the paper the cost of an update is set by operator dispatch, not arithmetic, so
+    fewer and larger ops (in the forward pass, the backward pass and the optimizer step) are faster. Output layers are
+    padded to the largest output size. Each sub-network is initialised as ``nn.Linear`` would initialise it.
 
     :param in_dim: input size, shared by all sub-networks
     :param net_arch: hidden layer sizes, shared by all sub-networks
@@ -82,26 +83,40 @@ class StackedMLP(nn.Module):
         self.n_nets = len(out_dims)
         self.out_dims = list(out_dims)
         sizes = [in_dim, *net_arch, max(out_dims)]
-        self.weights = nn.ParameterList()
-        self.biases = nn.ParameterList()
+        self.shapes: list[tuple[int, ...]] = []
+        chunks = []
         for fan_in, fan_out in itertools.pairwise(sizes):
             bound = 1.0 / math.sqrt(fan_in)
-            self.weights.append(nn.Parameter(th.empty(self.n_nets, fan_in, fan_out).uniform_(-bound, bound)))
-            self.biases.append(nn.Parameter(th.empty(self.n_nets, 1, fan_out).uniform_(-bound, bound)))
+            for shape in ((self.n_nets, fan_in, fan_out), (self.n_nets, 1, fan_out)):
+                self.shapes.append(shape)
+                chunks.append(th.empty(shape).uniform_(-bound, bound).flatten())
+        self.numels = [math.prod(shape) for shape in self.shapes]
+        self.flat = nn.Parameter(th.cat(chunks))
         self.activation = activation_fn()
 
-    def forward(self, x: th.Tensor) -> list[th.Tensor]:
+    def layers(self, flat: th.Tensor | None = None) -> list[tuple[th.Tensor, th.Tensor]]:
+        """(weight, bias) of each layer, as views of the flat parameter: shapes (n_nets, in, out) and (n_nets, 1, out)."""
+        chunks = th.split(self.flat if flat is None else flat, self.numels)
+        tensors = [chunk.view(shape) for chunk, shape in zip(chunks, self.shapes, strict=True)]
+        return list(zip(tensors[0::2], tensors[1::2], strict=True))
+
+    def forward(self, x: th.Tensor, only: int | None = None) -> list[th.Tensor]:
         """
         :param x: input, shape (batch, in_dim)
-        :return: one output per sub-network, shape (batch, out_dim)
+        :param only: evaluate only this sub-network (e.g. V alone for the TD target)
+        :return: one output per sub-network evaluated, shape (batch, out_dim)
         """
-        hidden = x.unsqueeze(0).expand(self.n_nets, -1, -1)
-        last = len(self.weights) - 1
-        for i, (weight, bias) in enumerate(zip(self.weights, self.biases, strict=True)):
+        layers = self.layers()
+        indices = range(self.n_nets)
+        if only is not None:
+            layers = [(weight[only : only + 1], bias[only : only + 1]) for weight, bias in layers]
+            indices = [only]
+        hidden = x.unsqueeze(0).expand(len(indices), -1, -1)
+        for i, (weight, bias) in enumerate(layers):
             hidden = th.baddbmm(bias, hidden, weight)
-            if i < last:
+            if i < len(layers) - 1:
                 hidden = self.activation(hidden)
-        return [hidden[k, :, :out_dim] for k, out_dim in enumerate(self.out_dims)]
+        return [hidden[j, :, : self.out_dims[k]] for j, k in enumerate(indices)]
 
 
 class QuadraticQNetwork(BaseModel):
@@ -291,8 +306,10 @@ class QuadraticQNetwork(BaseModel):
         return {"q": q, "value": value, "mu": mu, "l": l_mat}
 
     def state_value(self, obs: PyTorchObs) -> th.Tensor:
-        """V(s) = max_a Q(s, a), shape (batch, 1)."""
-        return self.heads(obs)["value"]
+        """V(s) = max_a Q(s, a), shape (batch, 1); evaluates the V network alone."""
+        features = self.extract_features(obs, self.features_extractor)
+        group = next(g for g, names in enumerate(self.groups) if "value" in names)
+        return self.head_nets[group](features, only=self.groups[group].index("value"))[0]
 
     def mu(self, obs: PyTorchObs) -> th.Tensor:
         """The greedy action μ(s) in the normalised box, shape (batch, n_actions)."""
@@ -307,7 +324,8 @@ class QuadraticQNetwork(BaseModel):
         for names, net in zip(self.groups, self.head_nets, strict=True):
             if name in names:
                 k = names.index(name)
-                return [w[k] for w in net.weights] + [b[k] for b in net.biases]
+                layers = net.layers(net.flat.detach())
+                return [w[k] for w, _ in layers] + [b[k] for _, b in layers]
         raise KeyError(f"Unknown head {name!r}, expected one of {self.head_names}")
 
 
@@ -337,6 +355,7 @@ class QuadQPolicy(BasePolicy):
     :param normalize_images: Whether to normalize images or not, dividing by 255.0
     :param optimizer_class: The optimizer to use, ``th.optim.Adam`` by default (paper)
     :param optimizer_kwargs: Additional keyword arguments, excluding the learning rate, to pass to the optimizer
+        (default for Adam: ``{"fused": True}``, the fastest kernel for these small networks)
     """
 
     q_net: QuadraticQNetwork
@@ -364,9 +383,9 @@ class QuadQPolicy(BasePolicy):
             raise TypeError(f"QuadQPolicy needs a Box action space, got {type(action_space).__name__}")
         if features_extractor_class is None:
             features_extractor_class = CombinedExtractor if isinstance(observation_space, spaces.Dict) else FlattenExtractor
-        if optimizer_kwargs is None:
-            # One fused multi-tensor Adam step: fewer ops per update.
-            optimizer_kwargs = {"foreach": True}
+        if optimizer_kwargs is None and optimizer_class is th.optim.Adam:
+            # The fused Adam kernel: on the CPU several times faster than the default for these small networks.
+            optimizer_kwargs = {"fused": True}
         super().__init__(
             observation_space,
             action_space,
