@@ -1,0 +1,297 @@
+"""``LaneChange-v0``: the paper's lane-change task (§4.1, §5.1), learned lateral control.
+
+Road: a straight one-way segment, ``road_length`` = 350 m, ``lanes_count`` = 3 lanes of 4 m (one carriageway is
+enough for the dynamics; the opposite one would only be scenery). The ego starts in the middle lane near the
+upstream end; after ``command_distance`` = 150 m the decision module commands a change to the left or the right
+lane, choosing at random among the feasible sides (``command_direction`` can force one). A side is feasible (MOBIL's
+safety criterion) when the bumper gaps to its leader and lagger are at least ``command_min_gap`` and neither the
+ego behind the new leader nor the new lagger behind the ego would have to brake harder than
+``command_safe_decel`` (each with its own IDM); while no side is, the command waits. Before the command the target
+lane is the start lane (lane keeping).
+
+Action: yaw acceleration a_lt [rad/s²], ``Box(-max_yaw_acceleration, max_yaw_acceleration)`` (default ±1.0),
+integrated to a yaw rate bounded by ``max_yaw_rate`` (default 0.5 rad/s). A positive value turns the ego to the
+right (highway-env's heading convention: y grows to the right). Longitudinal: the paper's adapted IDM.
+
+Control error (eq. 6), positive = a positive yaw acceleration is needed:
+``[lateral offset to the target-lane centre, measured to the right [m], heading error (road minus ego) [rad]]``.
+
+Episode end: ``"success"`` once the ego has stayed within ``success_lateral_tolerance`` of the target-lane centre
+and ``success_heading_tolerance`` of the road heading for ``settle_time`` (terminated); ``"collision"``;
+``"offroad"`` when the ego centre leaves the carriageway; ``"timeout"`` when the ego reaches the end of the
+segment unsettled (terminated) or after ``duration`` seconds (truncated). Terminal penalties:
+``collision_penalty`` = ``offroad_penalty`` = -20, ``timeout_penalty`` = -10 (each exceeds the discounted cost of
+carrying on at γ = 0.95, about 20 steps of at most ~0.3, so ending an episode on purpose never pays).
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+import numpy as np
+from highway_env.road.road import RoadNetwork
+
+from sb3_quadq.envs.base import DrivingTaskEnv
+from sb3_quadq.envs.config import Key, weights_key
+from sb3_quadq.envs.observation import VEHICLE_FEATURES, vehicle_slot
+from sb3_quadq.envs.rewards import LANE_CHANGE_WEIGHTS, lane_change_reward
+from sb3_quadq.envs.road import FastRoad
+from sb3_quadq.envs.traffic import KMH
+from sb3_quadq.envs.vehicles import YawAccelerationAction, YawControlledVehicle
+
+LANE_WIDTH = 4.0
+SPEED_LIMIT = 40.0  # [m/s]: above the 120 km/h desired speeds (lanes clip target speeds to their limit)
+
+_SLOTS = ("current_front", "current_rear", "left_front", "left_rear", "right_front", "right_rear")
+
+
+class LaneChangeEnv(DrivingTaskEnv):
+    """Lane change on a three-lane highway, the RL action being the yaw acceleration.
+
+    :param config: config overrides (see ``default_config`` and the module docstring)
+    :param render_mode: ``None``, ``"human"`` or ``"rgb_array"``
+    """
+
+    #: ``"observation"`` entries: (name, scale, meaning); the value is quantity / scale. Lateral quantities
+    #: are positive to the LEFT here (as ``info["ego_lateral"]``).
+    FEATURES = (
+        ("speed", 30.0, "ego speed [m/s]"),
+        ("long_acc", 2.0, "ego longitudinal acceleration over the last step [m/s²]"),
+        ("lateral", LANE_WIDTH, "ego lateral position from the start-lane centre, left positive [m]"),
+        ("heading", 0.2, "ego heading relative to the road, left positive [rad]"),
+        ("yaw_rate", 0.5, "ego yaw rate, left positive [rad/s]"),
+        ("yaw_acceleration", 1.0, "last applied yaw acceleration, left positive [rad/s²]"),
+        ("command", 1.0, "lane-change command: +1 left, -1 right, 0 not yet"),
+        ("target_offset", LANE_WIDTH, "target-lane centre minus ego lateral position, left positive [m]"),
+        ("to_command", 150.0, "distance left to the command point, 0 after it [m]"),
+        ("to_road_end", 200.0, "distance left to the end of the segment [m]"),
+        ("curvature", 0.01, "road curvature at the ego, left positive [1/m] (0 on this straight segment)"),
+        ("left_lane", 1.0, "1 if there is a lane left of the ego's lane"),
+        ("right_lane", 1.0, "1 if there is a lane right of the ego's lane"),
+        *(
+            (f"{slot}_{name}", scale, f"{slot.replace('_', ' ')} vehicle: {doc}")
+            for slot in _SLOTS
+            for name, scale, doc in VEHICLE_FEATURES
+        ),
+    )
+    CONTROL_ERROR_CHANNELS = ("lateral_offset_right [m]", "heading_error [rad]")
+    JERK_AXIS = "lateral"
+    TASK_SCHEMA: ClassVar[dict] = {
+        "lanes_count": Key("int", 3, 7),
+        "road_length": Key("float", 200.0, 2000.0),
+        "ego_start": Key("float", 0.0, 100.0),
+        "command_distance": Key("float", 10.0, 1000.0),
+        "command_direction": Key("choice", choices=("random", "left", "right")),
+        "command_min_gap": Key("float", 0.0, 100.0),
+        "command_safe_decel": Key("float", 0.1, 10.0),
+        "max_yaw_acceleration": Key("float", 0.01, 10.0),
+        "max_yaw_rate": Key("float", 0.01, 2.0),
+        "success_lateral_tolerance": Key("float", 0.01, 2.0),
+        "success_heading_tolerance": Key("float", 0.001, 0.5),
+        "settle_time": Key("float", 0.0, 10.0),
+        "reward_weights": weights_key(LANE_CHANGE_WEIGHTS),
+        "collision_penalty": Key("float", -1e6, 0.0),
+        "offroad_penalty": Key("float", -1e6, 0.0),
+        "timeout_penalty": Key("float", -1e6, 0.0),
+    }
+
+    @classmethod
+    def default_config(cls) -> dict:
+        config = super().default_config()
+        config.update(
+            {
+                "lanes_count": 3,
+                "road_length": 350.0,  # [m] (paper §5.1)
+                "ego_start": 5.0,  # [m] from the upstream end
+                "command_distance": 150.0,  # [m] travelled before the command (paper §5.1)
+                "command_direction": "random",
+                "command_min_gap": 2.0,  # [m] decision module: smallest bumper gap to the target lane's cars
+                "command_safe_decel": 2.0,  # [m/s²] decision module (MOBIL safety): braking it may impose
+                "max_yaw_acceleration": 1.0,  # [rad/s²] action bound
+                "max_yaw_rate": 0.5,  # [rad/s]
+                "success_lateral_tolerance": 0.25,  # [m]
+                "success_heading_tolerance": 0.03,  # [rad]
+                "settle_time": 1.0,  # [s]
+                "reward_weights": dict(LANE_CHANGE_WEIGHTS),
+                "collision_penalty": -20.0,
+                "offroad_penalty": -20.0,
+                "timeout_penalty": -10.0,
+            }
+        )
+        return config
+
+    def _check_task_config(self, config: dict) -> None:
+        if config["ego_start"] + config["command_distance"] > config["road_length"] - 50.0:
+            raise ValueError(
+                "Invalid config: 'ego_start' + 'command_distance' must leave at least 50 m of 'road_length', got "
+                f"{config['ego_start']} + {config['command_distance']} and {config['road_length']}"
+            )
+
+    def _make_action_type(self) -> YawAccelerationAction:
+        return YawAccelerationAction(self, self.config["max_yaw_acceleration"], self.config["max_yaw_rate"])
+
+    # ---------------------------------------------------------------------------------------------- scene
+    @property
+    def start_lane(self) -> int:
+        return self.config["lanes_count"] // 2
+
+    def lane_center_y(self, lane_id: int) -> float:
+        """World y of the centre line of lane ``lane_id`` [m] (lane 0 is the leftmost)."""
+        return lane_id * LANE_WIDTH
+
+    def _reset(self) -> None:
+        n, length = self.config["lanes_count"], self.config["road_length"]
+        network = RoadNetwork.straight_road_network(n, start=0.0, length=length, speed_limit=SPEED_LIMIT, nodes_str=("a", "b"))
+        self.road = FastRoad(network, self.np_random, record_history=self.config["show_trajectories"])
+        self.spawner = self._make_spawner([("a", "b", i) for i in range(n)], exit_x=length)
+        x0 = self.config["ego_start"]
+        self.spawner.populate(self.road, self.np_random, reserved={self.start_lane: [x0]})
+        lane = network.get_lane(("a", "b", self.start_lane))
+        speed = float(self.np_random.uniform(*self.config["initial_speed_kmh"])) * KMH
+        desired = float(self.np_random.uniform(*self.config["desired_speed_kmh"])) * KMH
+        ego = YawControlledVehicle(self.road, lane.position(x0, 0.0), 0.0, speed, desired, self.config["max_yaw_rate"])
+        self.road.vehicles.insert(0, ego)
+        self.road.invalidate()
+        self.vehicle = ego
+        self.start_lateral_y = self.lane_center_y(self.start_lane)
+        self.command = 0
+        self.target_lane = self.start_lane
+        self.command_x = x0 + self.config["command_distance"]
+        self.command_time = np.nan
+        self.settle_start = np.nan
+        self.settled = False
+        self._start_episode()
+
+    # ----------------------------------------------------------------------------------------------- task
+    def _side_feasible(self, lane_id: int) -> bool:
+        """Decision module: is the change into ``lane_id`` safe now (bumper gaps to its leader and lagger)?"""
+        if not 0 <= lane_id < self.config["lanes_count"]:
+            return False
+        ego = self.vehicle
+        front, rear = self.road.neighbour_vehicles(ego, ("a", "b", lane_id))
+        min_gap, safe_decel = self.config["command_min_gap"], self.config["command_safe_decel"]
+        front_unsafe = front is not None and (
+            front.position[0] - ego.position[0] - ego.LENGTH < min_gap or ego.idm_acceleration_behind(front) < -safe_decel
+        )
+        rear_unsafe = rear is not None and (
+            ego.position[0] - rear.position[0] - ego.LENGTH < min_gap or rear.acceleration(rear, ego) < -safe_decel
+        )
+        return not (front_unsafe or rear_unsafe)
+
+    def _issue_command(self) -> None:
+        sides = {"left": 1, "right": -1}
+        wanted = ["left", "right"] if self.config["command_direction"] == "random" else [self.config["command_direction"]]
+        feasible = [s for s in wanted if self._side_feasible(self.start_lane - sides[s])]
+        if not feasible:
+            return
+        side = feasible[int(self.np_random.integers(len(feasible)))] if len(feasible) > 1 else feasible[0]
+        self.command = sides[side]
+        self.target_lane = self.start_lane - self.command  # left = towards lane 0
+        self.command_time = self.time
+        target_index = ("a", "b", self.target_lane)
+        self.vehicle.target_lane_index = target_index
+        self.road.ego_intent = (self.vehicle, target_index)
+
+    def _update_task(self) -> None:
+        ego = self.vehicle
+        if self.command == 0 and ego.position[0] >= self.command_x:
+            self._issue_command()
+        if self.command != 0 and self.road.ego_intent is not None and ego.lane_index[2] == self.target_lane:
+            self.road.ego_intent = None  # in the lane: the followers' own IDM takes over
+        error, _ = self.control_error()
+        inside = (
+            abs(error[0]) <= self.config["success_lateral_tolerance"]
+            and abs(error[1]) <= self.config["success_heading_tolerance"]
+        )
+        if self.command != 0 and inside:
+            if np.isnan(self.settle_start):
+                self.settle_start = self.time
+            if self.time - self.settle_start >= self.config["settle_time"] - 1e-9:
+                self.settled = True
+                self.metrics.completion_time = self.settle_start - self.command_time
+        else:
+            self.settle_start = np.nan
+
+    def control_error(self) -> tuple[np.ndarray, np.ndarray]:
+        """Δs = [lateral offset to the target-lane centre (rightward, m), heading error (rad)] and its rate.
+
+        Positive entries call for a positive (rightward) yaw acceleration.
+        """
+        ego = self.vehicle
+        lateral_error = self.lane_center_y(self.target_lane) - ego.position[1]
+        heading_error = -float(np.arctan2(np.sin(ego.heading), np.cos(ego.heading)))  # the road heading is 0
+        beta = np.arctan(0.5 * np.tan(ego.action["steering"]))
+        lateral_rate = -ego.speed * np.sin(ego.heading + beta)
+        heading_rate = -ego.yaw_rate
+        return np.array([lateral_error, heading_error]), np.array([lateral_rate, heading_rate])
+
+    def _reward_terms(self) -> dict[str, float]:
+        ego = self.vehicle
+        return self.table1_reward(
+            lateral_deviation=ego.position[1] - self.lane_center_y(self.target_lane),
+            yaw_acceleration=self.action_type.last_action,
+            yaw_rate=ego.yaw_rate,
+            dt=self.dt,
+            weights=self.config["reward_weights"],
+        )
+
+    @staticmethod
+    def table1_reward(lateral_deviation: float, yaw_acceleration: float, yaw_rate: float, dt: float, weights: dict) -> dict:
+        """Table 1 lane-change reward terms from the state (see :func:`sb3_quadq.envs.rewards.lane_change_reward`)."""
+        return lane_change_reward(lateral_deviation, yaw_acceleration, yaw_rate, dt, weights)
+
+    def _termination(self) -> tuple[bool, bool, str]:
+        ego = self.vehicle
+        half_road = LANE_WIDTH / 2
+        if ego.crashed:
+            return True, False, "collision"
+        if not -half_road <= ego.position[1] <= self.lane_center_y(self.config["lanes_count"] - 1) + half_road:
+            return True, False, "offroad"
+        if self.settled:
+            return True, False, "success"
+        if ego.position[0] + ego.LENGTH / 2 >= self.config["road_length"]:
+            return True, False, "timeout"
+        if self.time >= self.config["duration"] - 1e-9:
+            return False, True, "timeout"
+        return False, False, ""
+
+    def _command(self) -> float:
+        return float(self.command)
+
+    # -------------------------------------------------------------------------------------------- observation
+    def observation_vector(self) -> np.ndarray:
+        ego, n = self.vehicle, self.config["lanes_count"]
+        lane_id = ego.lane_index[2]
+        lateral = -(ego.position[1] - self.start_lateral_y)
+        values = [
+            ego.speed,
+            self._last["long_acc"],
+            lateral,
+            -ego.heading,
+            -ego.yaw_rate,
+            -self.action_type.last_action,
+            self.command,
+            -(self.lane_center_y(self.target_lane) - ego.position[1]),
+            max(self.command_x - ego.position[0], 0.0) if self.command == 0 else 0.0,
+            self.config["road_length"] - ego.position[0],
+            0.0,
+            float(lane_id > 0),
+            float(lane_id < n - 1),
+        ]
+        features = [v / scale for v, (_, scale, _) in zip(values, self.FEATURES, strict=False)]
+        for side in (lane_id, lane_id - 1, lane_id + 1):
+            if 0 <= side < n:
+                front, rear = self.road.neighbour_vehicles(ego, ("a", "b", side))
+            else:
+                front = rear = None
+            features += vehicle_slot(ego, front, 100.0) + vehicle_slot(ego, rear, -100.0)
+        return np.array(features)
+
+    def _record_gaps(self) -> None:
+        ego = self.vehicle
+        lanes = {ego.lane_index[2], self.target_lane}
+        for lane_id in lanes:
+            front, rear = self.road.neighbour_vehicles(ego, ("a", "b", lane_id))
+            for a, b in ((front, ego), (ego, rear)):
+                if a is not None and b is not None and a.position[0] - b.position[0] >= (a.LENGTH + b.LENGTH) / 2:
+                    self._record_pair_gap(a, b)
