@@ -3,22 +3,34 @@ QuadQ in the RL Zoo: the algorithm, its Optuna sampler and converter, and the zo
 
 ``rl_zoo3.train.train()`` is used as it is; this module registers ``quadq`` in ``rl_zoo3``'s tables, points
 ``--conf-file`` at ``zoo_configs/<algo>.yml`` when none is given, defaults to one torch thread per process, and plugs
-in an ``ExperimentManager`` subclass that loads ``--trial-id 0`` (which the zoo skips) and rejects hyperparameters the
-algorithm does not take with a message that names them.
+in an ``ExperimentManager`` subclass that
+
+- adds the checkpoint evaluation (``--n-checkpoints``, default 12 for our envs; ``--checkpoint-episodes``, default
+  100) and writes the paper's figures at the end of the run;
+- resumes a killed run from its last checkpoint, replay buffer included, to the same total budget (``--resume``);
+- loads ``--trial-id 0`` (which the zoo skips) and rejects hyperparameters the algorithm does not take.
 """
 
+import argparse
+import functools
 import inspect
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import optuna
+import pandas as pd
 import rl_zoo3.train
+import yaml
 from rl_zoo3.exp_manager import ExperimentManager
 from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER, HYPERPARAMS_SAMPLER
 from rl_zoo3.utils import ALGOS
 
 import sb3_quadq  # noqa: F401  (registers the environments)
+from sb3_quadq import plots
+from sb3_quadq.evaluation import CHECKPOINT_DIR, CheckpointEvalCallback, read_state
 from sb3_quadq.quadq import QuadQ
 
 CONFIG_DIR_NAME = "zoo_configs"
@@ -89,8 +101,87 @@ def register() -> None:
     HYPERPARAMS_CONVERTER["quadq"] = convert_quadq_params
 
 
+@dataclass
+class TrainOptions:
+    """The flags ``train.py`` adds to rl-zoo3's.
+
+    :param n_checkpoints: checkpoints evenly spaced over the run (``None``: 12 for our envs, none for others)
+    :param checkpoint_episodes: test episodes per checkpoint
+    :param checkpoint_envs: test envs stepped side by side
+    :param resume: run folder to resume from its last checkpoint
+    :param eval_freq_given: whether ``--eval-freq`` was on the command line
+    """
+
+    n_checkpoints: int | None = None
+    checkpoint_episodes: int = 100
+    checkpoint_envs: int = 10
+    resume: str | None = None
+    eval_freq_given: bool = False
+
+
+def is_our_env(env_id: str) -> bool:
+    """Whether the env is one of sb3_quadq's (the checkpoint evaluation is on by default for those)."""
+    return str(gym.spec(env_id).entry_point).startswith("sb3_quadq")
+
+
+def archive_monitor_files(run_dir: Path, timesteps: int) -> None:
+    """Before resuming: keep the monitor rows up to the checkpoint, under a name ``load_results`` still reads."""
+    for path in sorted(run_dir.glob("[0-9]*.monitor.csv")):
+        rank = path.name.split(".")[0]
+        if not rank.isdigit():
+            continue
+        header = path.read_text().splitlines()[0]
+        rows = pd.read_csv(path, skiprows=1)
+        rows = rows[rows["l"].cumsum() <= timesteps]
+        target = run_dir / f"{rank}.until_{timesteps}.monitor.csv"
+        with open(target, "w") as file:
+            file.write(header + "\n")
+            rows.to_csv(file, index=False)
+        path.unlink()
+
+
 class QuadQExperimentManager(ExperimentManager):
-    """The RL Zoo's ``ExperimentManager`` with ``--trial-id 0`` honoured and unknown hyperparameters rejected."""
+    """
+    The RL Zoo's ``ExperimentManager`` with the checkpoint evaluation, resumption, ``--trial-id 0`` honoured and
+    unknown hyperparameters rejected.
+
+    :param options: the flags ``train.py`` adds
+    """
+
+    def __init__(self, *args: Any, options: TrainOptions | None = None, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.options = options or TrainOptions()
+        if self.options.n_checkpoints is None:
+            self.options.n_checkpoints = 12 if is_our_env(self.env_name.gym_id) else 0
+        if self.options.n_checkpoints > 0 and not self.optimize_hyperparameters:
+            if self.options.eval_freq_given and self.eval_freq > 0:
+                raise ValueError(
+                    "--eval-freq and the checkpoint evaluation both write evaluations.npz: "
+                    "pass --n-checkpoints 0 to use the RL Zoo's EvalCallback instead"
+                )
+            self.eval_freq = -1
+        self.resume_state: dict[str, Any] | None = None
+        if self.options.resume is not None:
+            self._prepare_resume(Path(self.options.resume))
+
+    def _prepare_resume(self, run_dir: Path) -> None:
+        state = read_state(run_dir)
+        if state is None:
+            raise ValueError(f"--resume {run_dir}: no completed checkpoint there ({run_dir / CHECKPOINT_DIR / 'state.json'})")
+        args_file = run_dir / self.env_name.gym_id / "args.yml"
+        if args_file.is_file():
+            recorded = dict(yaml.load(args_file.read_text(), Loader=yaml.UnsafeLoader))
+            for key, mine in (("algo", self.algo), ("env", self.env_name.gym_id)):
+                if recorded.get(key) != mine:
+                    raise ValueError(f"--resume {run_dir} was a run of {key}={recorded.get(key)!r}, not {mine!r}")
+        self.resume_state = state
+        self.save_path = str(run_dir)
+        self.params_path = f"{self.save_path}/{self.env_name}"
+        self.trained_agent = str(run_dir / CHECKPOINT_DIR / state["model"])
+        self.continue_training = True
+        archive_monitor_files(run_dir, state["timesteps"])
+        print(f"Resuming {run_dir} from checkpoint {state['completed']} ({state['timesteps']} of "
+              f"{state['total_timesteps']} steps)")  # fmt: skip
 
     def read_hyperparameters(self) -> tuple[dict[str, Any], dict[str, Any]]:
         # The zoo tests ``if self.trial_id:``, so trial 0 would be silently ignored: load the trial here instead.
@@ -112,7 +203,59 @@ class QuadQExperimentManager(ExperimentManager):
     def _preprocess_hyperparams(self, hyperparams: dict[str, Any]):  # type: ignore[override]
         hyperparams, *rest = super()._preprocess_hyperparams(hyperparams)
         self._check_hyperparameter_names(hyperparams)
+        if self.resume_state is not None:
+            self.total_timesteps = self.resume_state["total_timesteps"]
+            self.n_timesteps = self.total_timesteps - self.resume_state["timesteps"]
+        else:
+            self.total_timesteps = self.n_timesteps
         return (hyperparams, *rest)
+
+    def create_callbacks(self) -> None:
+        super().create_callbacks()
+        if self.options.n_checkpoints and not self.optimize_hyperparameters:
+            self.callbacks.append(
+                CheckpointEvalCallback(
+                    self._make_eval_env,
+                    self.save_path,
+                    n_checkpoints=self.options.n_checkpoints,
+                    n_eval_episodes=self.options.checkpoint_episodes,
+                    total_timesteps=self.total_timesteps,
+                    n_eval_envs=self.options.checkpoint_envs,
+                    verbose=self.verbose,
+                )
+            )
+
+    def _make_eval_env(self) -> gym.Env:
+        env = gym.make(self.env_name.gym_id, **(self.eval_env_kwargs or {}))
+        return self.env_wrapper(env) if self.env_wrapper is not None else env
+
+    def _load_pretrained_agent(self, hyperparams: dict[str, Any], env):  # type: ignore[override]
+        model = super()._load_pretrained_agent(hyperparams, env)
+        if self.resume_state is not None and self.resume_state.get("replay_buffer"):
+            print("Loading the checkpoint's replay buffer")
+            model.load_replay_buffer(Path(self.save_path) / CHECKPOINT_DIR / self.resume_state["replay_buffer"])
+        return model
+
+    def learn(self, model) -> None:  # type: ignore[override]
+        if self.resume_state is None:
+            super().learn(model)
+        else:
+            self._learn_resumed(model)
+        if self.options.n_checkpoints and not self.optimize_hyperparameters:
+            for path in plots.write_figures(self.save_path, self.env_name.gym_id):
+                print(f"Figure: {path}")
+
+    def _learn_resumed(self, model) -> None:
+        # As the zoo's learn(), but the step count goes on, so the checkpoints and the budget are the original run's.
+        kwargs: dict[str, Any] = {"callback": self.callbacks} if self.callbacks else {}
+        if self.log_interval > -1:
+            kwargs["log_interval"] = self.log_interval
+        try:
+            model.learn(self.n_timesteps, reset_num_timesteps=False, **kwargs)
+        except KeyboardInterrupt:  # as the zoo: the model is still saved
+            pass
+        finally:
+            model.env.close()
 
     def _check_hyperparameter_names(self, hyperparams: dict[str, Any]) -> None:
         algo_class = ALGOS[self.algo]
@@ -151,11 +294,34 @@ def prepare_argv(argv: list[str]) -> list[str]:
     return argv
 
 
+def parse_train_options(argv: list[str]) -> tuple[TrainOptions, list[str]]:
+    """Take our flags off a ``train.py`` command line; the rest goes to rl-zoo3."""
+    parser = argparse.ArgumentParser(add_help=False)
+    parser.add_argument("--n-checkpoints", type=int, default=None,
+                        help="checkpoints evenly spaced over the run, each tested (default 12 for our envs, 0 = off)")
+    parser.add_argument("--checkpoint-episodes", type=int, default=100, help="test episodes per checkpoint")
+    parser.add_argument("--checkpoint-envs", type=int, default=10, help="test envs stepped side by side")
+    parser.add_argument("--resume", type=str, default=None, help="run folder to resume from its last checkpoint")
+    ours, rest = parser.parse_known_args(argv)
+    bounds = (("--n-checkpoints", ours.n_checkpoints, 0), ("--checkpoint-episodes", ours.checkpoint_episodes, 1),
+              ("--checkpoint-envs", ours.checkpoint_envs, 1))  # fmt: skip
+    for flag, value, low in bounds:
+        if value is not None and value < low:
+            raise SystemExit(f"train.py: error: {flag} must be >= {low}, got {value}")
+    if ours.resume is not None and not Path(ours.resume).is_dir():
+        raise SystemExit(f"train.py: error: --resume {ours.resume!r} is not a folder")
+    options = TrainOptions(ours.n_checkpoints, ours.checkpoint_episodes, ours.checkpoint_envs, ours.resume,
+                           eval_freq_given=_option_given(rest, "--eval-freq"))  # fmt: skip
+    return options, rest
+
+
 def main(argv: list[str] | None = None) -> None:
     """``train.py``: the RL Zoo's ``train()`` with QuadQ and our envs registered."""
     register()
-    argv = prepare_argv(sys.argv[1:] if argv is None else argv)
-    rl_zoo3.train.ExperimentManager = QuadQExperimentManager  # the zoo's train() builds its manager by this name
+    options, argv = parse_train_options(sys.argv[1:] if argv is None else argv)
+    argv = prepare_argv(argv)
+    # The zoo's train() builds its manager by this name.
+    rl_zoo3.train.ExperimentManager = functools.partial(QuadQExperimentManager, options=options)
     old_argv, sys.argv = sys.argv, [sys.argv[0], *argv]
     try:
         rl_zoo3.train.train()

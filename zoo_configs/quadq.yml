@@ -14,3 +14,33 @@ Pendulum-v1:
   tau: 0.005
   pretrain_steps: 0
   exploration_noise_std: 0.1
+
+# The paper's §5.2 configuration: Adam, replay memory 2000, batch 64, gamma 0.95, hard target update every 1000
+# steps, lr 0.001 (ramp merge) / 0.0005 (lane change). Budget: 4000 / 6000 training episodes, converted to steps
+# with the mean episode length of the scripted PD controller (RampMerge-v0 ~100 steps, LaneChange-v0 ~130 steps at
+# 10 Hz). Not given by the paper, ours: exploration noise 0.1, learning_starts 100, pretrain_steps 1000.
+RampMerge-v0:
+  n_timesteps: 400000
+  policy: 'QuadQPolicy'
+  learning_rate: !!float 1e-3
+  buffer_size: 2000
+  learning_starts: 100
+  batch_size: 64
+  gamma: 0.95
+  tau: 1.0
+  target_update_interval: 1000
+  pretrain_steps: 1000
+  exploration_noise_std: 0.1
+
+LaneChange-v0:
+  n_timesteps: 800000
+  policy: 'QuadQPolicy'
+  learning_rate: !!float 5e-4
+  buffer_size: 2000
+  learning_starts: 100
+  batch_size: 64
+  gamma: 0.95
+  tau: 1.0
+  target_update_interval: 1000
+  pretrain_steps: 1000
+  exploration_noise_std: 0.1

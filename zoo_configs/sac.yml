@@ -5,3 +5,30 @@ Pendulum-v1:
   n_timesteps: 20000
   policy: 'MlpPolicy'
   learning_rate: !!float 1e-3
+
+# Baseline settings for the paper's tasks, the same for DDPG, TD3 and SAC: the same budget as QuadQ (4000 / 6000
+# episodes), the task's discount gamma 0.95, SB3's usual off-policy settings otherwise (replay 200k, batch 256,
+# 5000 warm-up steps, one gradient step per env step, [256, 256] networks), MultiInputPolicy on the Dict observation.
+RampMerge-v0:
+  n_timesteps: 400000
+  policy: 'MultiInputPolicy'
+  learning_rate: !!float 1e-3
+  buffer_size: 200000
+  learning_starts: 5000
+  batch_size: 256
+  gamma: 0.95
+  train_freq: 1
+  gradient_steps: 1
+  policy_kwargs: "dict(net_arch=[256, 256])"
+
+LaneChange-v0:
+  n_timesteps: 800000
+  policy: 'MultiInputPolicy'
+  learning_rate: !!float 1e-3
+  buffer_size: 200000
+  learning_starts: 5000
+  batch_size: 256
+  gamma: 0.95
+  train_freq: 1
+  gradient_steps: 1
+  policy_kwargs: "dict(net_arch=[256, 256])"

@@ -1,0 +1,325 @@
+"""
+Checkpoint evaluation (paper §5.2): checkpoints evenly spaced over training, each tested on the same fixed scenarios.
+
+At each of ``n_checkpoints`` checkpoints the model is tested on ``n_eval_episodes`` deterministic episodes whose
+scenarios are fixed by seed (episode i always starts from ``reset(seed=scenario_seed + i)``), so the checkpoints are
+compared on identical traffic (a paired comparison). Everything is written to the run's log folder:
+
+- ``checkpoints/checkpoint_KK_<steps>_steps.zip``: the model; ``checkpoints/replay_buffer.pkl`` (the latest) and
+  ``checkpoints/state.json`` (what was completed, the total budget), so that a killed run resumes (``train.py
+  --resume``);
+- ``evaluations.npz``: the RL Zoo's format (``timesteps``, ``results``, ``ep_lengths``, plus ``successes``), read by
+  ``rl_zoo3``'s ``all_plots`` / ``plot_from_file``;
+- ``checkpoint_metrics.csv``: one row per checkpoint × episode: return, length, success, collision, termination
+  reason and the driving metrics of ``sb3_quadq.envs.METRIC_KEYS``;
+- ``checkpoint_traces.csv``: the per-step ego trace of the first ``n_trace_episodes`` episodes (paper Fig. 6);
+- ``progress_from_<steps>.csv``: the training log (``train/loss`` ...), for the paper's Fig. 4;
+- ``timing.json``: wall-clock of training and evaluation and the evaluation's share;
+- TensorBoard scalars ``checkpoint/*`` of the per-checkpoint means.
+"""
+
+import csv
+import json
+import math
+import os
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.logger import CSVOutputFormat
+
+from sb3_quadq.envs.metrics import METRIC_KEYS
+
+EPISODE_COLUMNS = ("checkpoint", "timesteps", "episode", "seed", "return", "length", "is_success", "crashed",
+                   "termination_reason", *METRIC_KEYS)  # fmt: skip
+TRACE_KEYS = ("ego_x", "ego_lateral", "ego_speed", "ego_long_acc", "ego_yaw_rate", "command")
+TRACE_COLUMNS = ("checkpoint", "timesteps", "episode", "step", "action", *TRACE_KEYS)
+METRICS_FILE = "checkpoint_metrics.csv"
+TRACES_FILE = "checkpoint_traces.csv"
+EVALUATIONS_FILE = "evaluations.npz"
+STATE_FILE = "state.json"
+CHECKPOINT_DIR = "checkpoints"
+REPLAY_BUFFER_FILE = "replay_buffer.pkl"
+
+
+def checkpoint_schedule(total_timesteps: int, n_checkpoints: int) -> list[int]:
+    """Timesteps of ``n_checkpoints`` checkpoints evenly spaced over training, the last at the end."""
+    return [round(k * total_timesteps / n_checkpoints) for k in range(1, n_checkpoints + 1)]
+
+
+def _as_float(value: Any) -> float:
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def run_test_episodes(
+    model: BaseAlgorithm,
+    make_env: Callable[[], gym.Env],
+    seeds: Sequence[int],
+    n_envs: int = 10,
+    n_trace_episodes: int = 0,
+    deterministic: bool = True,
+) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """
+    Run one test episode per seed; ``n_envs`` envs step side by side so that the policy sees batches.
+
+    :param model: the agent (its VecNormalize statistics, if any, normalise the observations)
+    :param make_env: builds one test env
+    :param seeds: episode i starts from ``reset(seed=seeds[i])``
+    :param n_envs: envs run side by side
+    :param n_trace_episodes: record the per-step ego trace of the first episodes
+    :param deterministic: greedy actions
+    :return: one row per episode (``EPISODE_COLUMNS`` without checkpoint/timesteps) and the trace rows
+    """
+    vec_normalize = model.get_vec_normalize_env()
+    envs = [make_env() for _ in range(min(n_envs, len(seeds)))]
+    rows: list[dict[str, Any]] = [{} for _ in seeds]
+    traces: list[dict[str, Any]] = []
+    queue = list(range(len(seeds)))[::-1]
+    slots: list[dict[str, Any] | None] = [None] * len(envs)
+
+    def start(slot: int) -> None:
+        episode = queue.pop()
+        obs, _ = envs[slot].reset(seed=int(seeds[episode]))
+        slots[slot] = {"episode": episode, "obs": obs, "return": 0.0, "length": 0}
+
+    for slot in range(len(envs)):
+        start(slot)
+    while any(slot is not None for slot in slots):
+        active = [i for i, slot in enumerate(slots) if slot is not None]
+        observations = [slots[i]["obs"] for i in active]  # type: ignore[index]
+        if isinstance(observations[0], dict):
+            batch: Any = {key: np.stack([o[key] for o in observations]) for key in observations[0]}
+        else:
+            batch = np.stack(observations)
+        if vec_normalize is not None:
+            batch = vec_normalize.normalize_obs(batch)
+        actions, _ = model.predict(batch, deterministic=deterministic)
+        for i, action in zip(active, actions, strict=True):
+            state = slots[i]
+            assert state is not None
+            obs, reward, terminated, truncated, info = envs[i].step(action)
+            state["obs"], state["return"], state["length"] = obs, state["return"] + float(reward), state["length"] + 1
+            if state["episode"] < n_trace_episodes:
+                traces.append({"episode": state["episode"], "step": state["length"],
+                               "action": float(np.asarray(action).ravel()[0]),
+                               **{key: _as_float(info.get(key)) for key in TRACE_KEYS}})  # fmt: skip
+            if terminated or truncated:
+                rows[state["episode"]] = {
+                    "episode": state["episode"],
+                    "seed": int(seeds[state["episode"]]),
+                    "return": state["return"],
+                    "length": state["length"],
+                    "is_success": _as_float(info.get("is_success")),
+                    "crashed": _as_float(info.get("crashed")),
+                    "termination_reason": info.get("termination_reason", "terminated" if terminated else "truncated"),
+                    **{key: _as_float(info.get(key)) for key in METRIC_KEYS},
+                }
+                slots[i] = None
+                if queue:
+                    start(i)
+    for env in envs:
+        env.close()
+    return rows, traces
+
+
+def _write_csv_atomic(path: Path, columns: Sequence[str], rows: list[dict[str, Any]]) -> None:
+    tmp = path.with_suffix(".tmp")
+    with open(tmp, "w", newline="") as file:
+        writer = csv.DictWriter(file, fieldnames=list(columns), extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(rows)
+    os.replace(tmp, path)
+
+
+def _read_csv(path: Path) -> list[dict[str, Any]]:
+    if not path.is_file():
+        return []
+    with open(path, newline="") as file:
+        return list(csv.DictReader(file))
+
+
+def read_state(log_path: str | Path) -> dict[str, Any] | None:
+    """The checkpoint state of a run folder (``None`` when no checkpoint was completed)."""
+    path = Path(log_path) / CHECKPOINT_DIR / STATE_FILE
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+class CheckpointEvalCallback(BaseCallback):
+    """
+    Save ``n_checkpoints`` checkpoints evenly spaced over training and test each on the same fixed scenarios.
+
+    :param make_eval_env: builds one test env (separate from the training envs)
+    :param log_path: the run's log folder
+    :param n_checkpoints: number of checkpoints (paper: 12)
+    :param n_eval_episodes: test episodes per checkpoint (paper: 100)
+    :param total_timesteps: the run's total budget (default: the ``total_timesteps`` given to ``learn``)
+    :param n_eval_envs: test envs stepped side by side (batched policy calls)
+    :param scenario_seed: episode i of every checkpoint starts from ``reset(seed=scenario_seed + i)``
+    :param n_trace_episodes: episodes whose per-step trace is kept (paper Fig. 6)
+    :param save_replay_buffer: keep the latest replay buffer next to the checkpoints, so the run can resume
+    :param verbose: 0 silent, 1 one line per checkpoint
+    """
+
+    def __init__(
+        self,
+        make_eval_env: Callable[[], gym.Env],
+        log_path: str | Path,
+        n_checkpoints: int = 12,
+        n_eval_episodes: int = 100,
+        total_timesteps: int | None = None,
+        n_eval_envs: int = 10,
+        scenario_seed: int = 1_000_000,
+        n_trace_episodes: int = 10,
+        save_replay_buffer: bool = True,
+        verbose: int = 1,
+    ):
+        super().__init__(verbose)
+        if n_checkpoints < 1:
+            raise ValueError(f"n_checkpoints must be >= 1, got {n_checkpoints}")
+        if n_eval_episodes < 1:
+            raise ValueError(f"n_eval_episodes must be >= 1, got {n_eval_episodes}")
+        self.make_eval_env = make_eval_env
+        self.log_path = Path(log_path)
+        self.n_checkpoints = n_checkpoints
+        self.n_eval_episodes = n_eval_episodes
+        self.total_timesteps = total_timesteps
+        self.n_eval_envs = n_eval_envs
+        self.seeds = [scenario_seed + i for i in range(n_eval_episodes)]
+        self.n_trace_episodes = n_trace_episodes
+        self.save_replay_buffer = save_replay_buffer
+        self.eval_seconds = 0.0
+
+    # -- set-up and resumption -------------------------------------------------------------------------------------
+
+    def _on_training_start(self) -> None:
+        if self.total_timesteps is None:
+            self.total_timesteps = int(self.locals["total_timesteps"])
+        self.schedule = checkpoint_schedule(self.total_timesteps, self.n_checkpoints)
+        self.checkpoint_dir = self.log_path / CHECKPOINT_DIR
+        self.checkpoint_dir.mkdir(parents=True, exist_ok=True)
+        state = read_state(self.log_path)
+        self.completed = 0
+        if state is not None:
+            self._check_resumable(state)
+            self.completed = state["completed"]
+        # Results of checkpoints after the last completed one (a run killed mid-checkpoint) are dropped.
+        self.rows = [r for r in _read_csv(self.log_path / METRICS_FILE) if int(r["checkpoint"]) <= self.completed]
+        self.trace_rows = [r for r in _read_csv(self.log_path / TRACES_FILE) if int(r["checkpoint"]) <= self.completed]
+        self.train_start = time.perf_counter()
+        self.eval_seconds = 0.0
+        self.previous_seconds = state.get("wall_seconds", 0.0) if state else 0.0
+        self.previous_eval_seconds = state.get("eval_seconds", 0.0) if state else 0.0
+        self.logger.output_formats.append(CSVOutputFormat(str(self.log_path / f"progress_from_{self.num_timesteps}.csv")))
+
+    def _check_resumable(self, state: dict[str, Any]) -> None:
+        for key, mine in (("total_timesteps", self.total_timesteps), ("n_checkpoints", self.n_checkpoints),
+                          ("n_eval_episodes", self.n_eval_episodes), ("scenario_seed", self.seeds[0])):  # fmt: skip
+            if state[key] != mine:
+                raise ValueError(
+                    f"{self.log_path} holds checkpoints made with {key}={state[key]}, this run has {key}={mine}: "
+                    "resume with the same settings, or use a new log folder"
+                )
+
+    # -- the checkpoint --------------------------------------------------------------------------------------------
+
+    def _on_step(self) -> bool:
+        while self.completed < self.n_checkpoints and self.num_timesteps >= self.schedule[self.completed]:
+            self._checkpoint(self.completed + 1)
+        return True
+
+    def _checkpoint(self, index: int) -> None:
+        start = time.perf_counter()
+        rows, traces = run_test_episodes(
+            self.model, self.make_eval_env, self.seeds, self.n_eval_envs, self.n_trace_episodes, deterministic=True
+        )
+        self.eval_seconds += time.perf_counter() - start
+        stamp = {"checkpoint": index, "timesteps": self.num_timesteps}
+        self.rows += [{**stamp, **row} for row in rows]
+        self.trace_rows += [{**stamp, **row} for row in traces]
+        # Model and buffer first, the state file last: a run killed in between resumes from the previous checkpoint.
+        self.model.save(self.checkpoint_dir / f"checkpoint_{index:02d}_{self.num_timesteps}_steps.zip")
+        vec_normalize = self.model.get_vec_normalize_env()
+        if vec_normalize is not None:
+            vec_normalize.save(str(self.checkpoint_dir / f"vecnormalize_{index:02d}.pkl"))
+        if self.save_replay_buffer and hasattr(self.model, "save_replay_buffer"):
+            self.model.save_replay_buffer(self.checkpoint_dir / f"replay_buffer_{index:02d}.pkl")
+        self._write_results()
+        self._write_state(index)
+        self.completed = index
+        self._remove_old_buffers(index)
+        self._log(index, rows)
+
+    def _write_results(self) -> None:
+        _write_csv_atomic(self.log_path / METRICS_FILE, EPISODE_COLUMNS, self.rows)
+        _write_csv_atomic(self.log_path / TRACES_FILE, TRACE_COLUMNS, self.trace_rows)
+        checkpoints = sorted({int(r["checkpoint"]) for r in self.rows})
+
+        def table(column: str) -> np.ndarray:
+            return np.array([[float(r[column]) for r in self.rows if int(r["checkpoint"]) == k] for k in checkpoints])
+
+        timesteps = [next(int(r["timesteps"]) for r in self.rows if int(r["checkpoint"]) == k) for k in checkpoints]
+        tmp = self.log_path / "evaluations.tmp.npz"
+        np.savez(tmp, timesteps=np.array(timesteps), results=table("return"), ep_lengths=table("length").astype(int),
+                 successes=table("is_success"))  # fmt: skip
+        os.replace(tmp, self.log_path / EVALUATIONS_FILE)
+
+    def _write_state(self, index: int) -> None:
+        wall = self.previous_seconds + time.perf_counter() - self.train_start
+        evals = self.previous_eval_seconds + self.eval_seconds
+        state = {
+            "completed": index,
+            "timesteps": self.num_timesteps,
+            "total_timesteps": self.total_timesteps,
+            "n_checkpoints": self.n_checkpoints,
+            "n_eval_episodes": self.n_eval_episodes,
+            "scenario_seed": self.seeds[0],
+            "model": f"checkpoint_{index:02d}_{self.num_timesteps}_steps.zip",
+            "replay_buffer": f"replay_buffer_{index:02d}.pkl" if self.save_replay_buffer else None,
+            "vecnormalize": f"vecnormalize_{index:02d}.pkl" if self.model.get_vec_normalize_env() is not None else None,
+            "wall_seconds": wall,
+            "eval_seconds": evals,
+        }
+        tmp = self.checkpoint_dir / "state.tmp.json"
+        tmp.write_text(json.dumps(state, indent=2))
+        os.replace(tmp, self.checkpoint_dir / STATE_FILE)
+        timing = {"wall_seconds": wall, "eval_seconds": evals, "train_seconds": wall - evals,
+                  "eval_share": evals / wall if wall > 0 else math.nan, "timesteps": self.num_timesteps}  # fmt: skip
+        (self.log_path / "timing.json").write_text(json.dumps(timing, indent=2))
+
+    def _remove_old_buffers(self, index: int) -> None:
+        for path in self.checkpoint_dir.glob("replay_buffer_*.pkl"):
+            if path.name != f"replay_buffer_{index:02d}.pkl":
+                path.unlink()
+
+    def _log(self, index: int, rows: list[dict[str, Any]]) -> None:
+        returns = np.array([r["return"] for r in rows])
+        success = np.array([r["is_success"] for r in rows], dtype=float)
+        crashed = np.array([r["crashed"] for r in rows], dtype=float)
+        self.logger.record("checkpoint/index", index)
+        self.logger.record("checkpoint/mean_return", float(returns.mean()))
+        self.logger.record("checkpoint/std_return", float(returns.std()))
+        if not np.isnan(success).all():
+            self.logger.record("checkpoint/success_rate", float(np.nanmean(success)))
+            self.logger.record("checkpoint/collision_rate", float(np.nanmean(crashed)))
+        for key in METRIC_KEYS:
+            values = np.array([r[key] for r in rows], dtype=float)
+            finite = values[np.isfinite(values)]
+            if finite.size:
+                self.logger.record(f"checkpoint/{key}", float(finite.mean()))
+        wall = time.perf_counter() - self.train_start
+        self.logger.record("checkpoint/eval_share", self.eval_seconds / wall if wall > 0 else math.nan)
+        self.logger.dump(self.num_timesteps)
+        if self.verbose >= 1:
+            rate = ""
+            if not np.isnan(success).all():
+                rate = f", success {np.nanmean(success):.0%}, collisions {np.nanmean(crashed):.0%}"
+            print(f"Checkpoint {index}/{self.n_checkpoints} at {self.num_timesteps} steps: "
+                  f"return {returns.mean():.2f} ± {returns.std():.2f}{rate}")  # fmt: skip

@@ -1,0 +1,157 @@
+"""Checkpoint evaluation, the paper's figures, and resuming a killed train.py run."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pandas as pd
+import pytest
+
+from sb3_quadq import QuadQ
+from sb3_quadq.envs import METRIC_KEYS
+from sb3_quadq.evaluation import CheckpointEvalCallback, checkpoint_schedule, read_state, run_test_episodes
+from sb3_quadq.plots import write_figures
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = ["--n-checkpoints", "2", "--checkpoint-episodes", "3", "--checkpoint-envs", "2"]
+
+
+def train_cmd(*args):
+    return [sys.executable, str(ROOT / "train.py"), *args]
+
+
+def run_folder(log_folder: Path, algo: str, env_id: str) -> Path:
+    runs = sorted((log_folder / algo).glob(f"{env_id}_*"))
+    assert len(runs) == 1, runs
+    return runs[0]
+
+
+def test_schedule_is_even_and_ends_at_the_budget():
+    assert checkpoint_schedule(1200, 12) == list(range(100, 1300, 100))
+    assert checkpoint_schedule(1000, 3) == [333, 667, 1000]
+
+
+def test_same_scenarios_at_every_checkpoint():
+    """A fixed policy tested twice gives identical episodes: the scenarios depend only on the seeds."""
+    model = QuadQ("QuadQPolicy", "RampMerge-v0", seed=0)
+    seeds = [7, 8, 9]
+    rows_a, traces_a = run_test_episodes(model, lambda: gym.make("RampMerge-v0"), seeds, n_envs=2, n_trace_episodes=1)
+    rows_b, _ = run_test_episodes(model, lambda: gym.make("RampMerge-v0"), seeds, n_envs=3)
+    assert [r["return"] for r in rows_a] == [r["return"] for r in rows_b]
+    assert [r["seed"] for r in rows_a] == seeds
+    assert {r["episode"] for r in traces_a} == {0}
+    assert all(key in rows_a[0] for key in METRIC_KEYS)
+    assert rows_a[0]["termination_reason"] in {"success", "collision", "merge_failed", "timeout"}
+
+
+def test_callback_outputs(tmp_path):
+    model = QuadQ("QuadQPolicy", "LaneChange-v0", seed=0, learning_starts=50)
+    callback = CheckpointEvalCallback(lambda: gym.make("LaneChange-v0"), tmp_path, n_checkpoints=3, n_eval_episodes=4,
+                                      n_eval_envs=2, n_trace_episodes=2, verbose=0)  # fmt: skip
+    model.learn(300, callback=callback)
+    checkpoints = sorted(p.name for p in (tmp_path / "checkpoints").glob("checkpoint_*.zip"))
+    assert checkpoints == ["checkpoint_01_100_steps.zip", "checkpoint_02_200_steps.zip", "checkpoint_03_300_steps.zip"]
+    assert [p.name for p in (tmp_path / "checkpoints").glob("replay_buffer_*.pkl")] == ["replay_buffer_03.pkl"]
+    evaluations = np.load(tmp_path / "evaluations.npz")
+    assert list(evaluations["timesteps"]) == [100, 200, 300]
+    assert evaluations["results"].shape == evaluations["ep_lengths"].shape == evaluations["successes"].shape == (3, 4)
+    metrics = pd.read_csv(tmp_path / "checkpoint_metrics.csv")
+    assert len(metrics) == 12
+    assert set(metrics["checkpoint"]) == {1, 2, 3}
+    assert metrics.groupby("checkpoint")["seed"].apply(list).map(tuple).nunique() == 1  # same scenarios each time
+    for column in ("return", "is_success", "crashed", *METRIC_KEYS):
+        assert column in metrics
+    traces = pd.read_csv(tmp_path / "checkpoint_traces.csv")
+    assert set(traces["episode"]) == {0, 1} and set(traces["checkpoint"]) == {1, 2, 3}
+    assert read_state(tmp_path)["completed"] == 3
+    timing = json.loads((tmp_path / "timing.json").read_text())
+    assert 0 < timing["eval_share"] < 1
+
+
+def test_callback_refuses_other_settings(tmp_path):
+    model = QuadQ("QuadQPolicy", "Pendulum-v1", seed=0, learning_starts=50)
+    model.learn(100, callback=CheckpointEvalCallback(lambda: gym.make("Pendulum-v1"), tmp_path, 1, 1, verbose=0))
+    with pytest.raises(ValueError, match="n_eval_episodes=1, this run has n_eval_episodes=2"):
+        model.learn(100, callback=CheckpointEvalCallback(lambda: gym.make("Pendulum-v1"), tmp_path, 1, 2, verbose=0))
+
+
+@pytest.mark.parametrize("algo", ["quadq", "td3"])
+@pytest.mark.parametrize("env_id", ["RampMerge-v0", "LaneChange-v0"])
+def test_train_py_writes_the_run_files(tmp_path, algo, env_id):
+    result = subprocess.run(train_cmd("--algo", algo, "--env", env_id, "-n", "400", "-f", str(tmp_path), "--seed", "0",
+                                      "-params", "learning_starts:100", *TINY),
+                            capture_output=True, text=True, timeout=600)  # fmt: skip
+    assert result.returncode == 0, result.stderr[-3000:]
+    folder = run_folder(tmp_path, algo, env_id)
+    assert len(list((folder / "checkpoints").glob("checkpoint_*_steps.zip"))) == 2
+    evaluations = np.load(folder / "evaluations.npz")
+    assert list(evaluations["timesteps"]) == [200, 400] and evaluations["results"].shape == (2, 3)
+    assert len(pd.read_csv(folder / "checkpoint_metrics.csv")) == 6
+    for figure in ("fig4_training.png", "fig5_checkpoints.png", "fig6_first_last.png"):
+        assert (folder / figure).stat().st_size > 10_000, figure
+    progress = pd.read_csv(folder / "progress_from_0.csv")
+    assert "train/loss" in progress or "train/critic_loss" in progress
+    # rl_zoo3's own plotting reads evaluations.npz as one of its own
+    result = subprocess.run([sys.executable, "-m", "rl_zoo3.plots.all_plots", "-a", algo, "-e", env_id, "-f", str(tmp_path),
+                             "--no-display", "-o", str(tmp_path / "zoo_plots")], capture_output=True, text=True,
+                            env={**os.environ, "MPLBACKEND": "Agg"}, timeout=300)  # fmt: skip
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert (tmp_path / "zoo_plots.pkl").is_file()
+
+
+def test_train_py_resumes_a_killed_run(tmp_path):
+    args = ["--algo", "quadq", "--env", "RampMerge-v0", "-n", "1500", "-f", str(tmp_path), "--seed", "0",
+            "-params", "learning_starts:100", "--n-checkpoints", "3", "--checkpoint-episodes", "2"]  # fmt: skip
+    process = subprocess.Popen(train_cmd(*args), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 300
+    folder = None
+    while time.time() < deadline:
+        runs = list((tmp_path / "quadq").glob("RampMerge-v0_*")) if (tmp_path / "quadq").is_dir() else []
+        if runs and (read_state(runs[0]) or {}).get("completed") == 1:
+            folder = runs[0]
+            break
+        time.sleep(0.05)
+    assert folder is not None, "no first checkpoint"
+    process.send_signal(signal.SIGKILL)
+    process.wait()
+    assert read_state(folder)["completed"] < 3
+
+    result = subprocess.run(train_cmd(*args, "--resume", str(folder)), capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "Resuming" in result.stdout and "Loading the checkpoint's replay buffer" in result.stdout
+    state = read_state(folder)
+    assert state["completed"] == 3 and state["timesteps"] == 1500
+    assert list(np.load(folder / "evaluations.npz")["timesteps"]) == [500, 1000, 1500]
+    metrics = pd.read_csv(folder / "checkpoint_metrics.csv")
+    assert list(metrics["checkpoint"]) == [1, 1, 2, 2, 3, 3]
+    assert list(tmp_path.joinpath("quadq").glob("RampMerge-v0_*")) == [folder], "resumed in the same folder"
+    assert len(list(folder.glob("*.monitor.csv"))) == 2  # the archived part and the resumed part
+
+
+def test_bad_flags(tmp_path):
+    result = subprocess.run(train_cmd("--algo", "quadq", "--env", "RampMerge-v0", "--n-checkpoints", "-1"),
+                            capture_output=True, text=True, cwd=tmp_path)  # fmt: skip
+    assert result.returncode != 0 and "--n-checkpoints must be >= 0" in result.stderr
+    result = subprocess.run(train_cmd("--algo", "quadq", "--env", "RampMerge-v0", "--eval-freq", "100", "-n", "10"),
+                            capture_output=True, text=True, cwd=tmp_path)  # fmt: skip
+    assert result.returncode != 0 and "--n-checkpoints 0" in result.stderr
+    result = subprocess.run(train_cmd("--algo", "quadq", "--env", "RampMerge-v0", "--resume", str(tmp_path)),
+                            capture_output=True, text=True, cwd=tmp_path)  # fmt: skip
+    assert result.returncode != 0 and "no completed checkpoint" in result.stderr
+
+
+def test_plots_command_for_pendulum(tmp_path):
+    """Other envs get Fig. 4 and 5; Fig. 6 exists only for the driving tasks."""
+    model = QuadQ("QuadQPolicy", "Pendulum-v1", seed=0, learning_starts=50)
+    model.learn(200, callback=CheckpointEvalCallback(lambda: gym.make("Pendulum-v1"), tmp_path, 2, 2, verbose=0))
+    written = {p.name for p in write_figures(tmp_path, "Pendulum-v1")}
+    assert written == {"fig4_training.png", "fig5_checkpoints.png"}
+    result = subprocess.run([sys.executable, "-m", "sb3_quadq.plots", str(tmp_path / "missing")], capture_output=True,
+                            text=True, env={**os.environ, "MPLBACKEND": "Agg"})  # fmt: skip
+    assert result.returncode == 2 and "is not a folder" in result.stderr
