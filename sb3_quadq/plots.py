@@ -95,8 +95,8 @@ def plot_lane_change(traces: pd.DataFrame, ax: plt.Axes, title: str) -> None:
         direction = commands.iloc[0] if len(commands) else 0
         color = {1.0: "tab:blue", -1.0: "tab:red"}.get(direction, "tab:gray")
         ax.plot(episode["ego_x"], episode["ego_lateral"], color=color, lw=1)
-    for direction, color in (("left", "tab:blue"), ("right", "tab:red")):
-        ax.plot([], [], color=color, label=f"{direction} change")
+    for name, color in (("left change", "tab:blue"), ("right change", "tab:red"), ("ended before the command", "tab:gray")):
+        ax.plot([], [], color=color, label=name)
     ax.set(title=title, xlabel="longitudinal position [m]", ylabel="lateral position [m] (left +)")
     ax.legend(loc="upper left")
 

@@ -155,3 +155,19 @@ def test_plots_command_for_pendulum(tmp_path):
     result = subprocess.run([sys.executable, "-m", "sb3_quadq.plots", str(tmp_path / "missing")], capture_output=True,
                             text=True, env={**os.environ, "MPLBACKEND": "Agg"})  # fmt: skip
     assert result.returncode == 2 and "is not a folder" in result.stderr
+
+
+def test_results_table_replaces_the_readme_block(tmp_path):
+    from sb3_quadq.results import BEGIN, END, main
+
+    log_folder = tmp_path / "logs"
+    result = subprocess.run(train_cmd("--algo", "quadq", "--env", "RampMerge-v0", "-n", "200", "-f", str(log_folder),
+                                      "--seed", "3", *TINY), capture_output=True, text=True, timeout=600)  # fmt: skip
+    assert result.returncode == 0, result.stderr[-3000:]
+    readme = tmp_path / "README.md"
+    readme.write_text(f"# x\n{BEGIN}\nold\n{END}\nafter\n")
+    main([str(log_folder), "--readme", str(readme)])
+    text = readme.read_text()
+    assert "old" not in text and text.endswith(f"{END}\nafter\n")
+    row = next(line for line in text.splitlines() if line.startswith("| quadq |"))
+    assert "| RampMerge-v0 | 3 | 2/2 | 200 |" in row

@@ -1,0 +1,103 @@
+"""
+Summarise train.py runs into a Markdown table: ``python -m sb3_quadq.results LOG_FOLDER [--readme README.md]``.
+
+One row per run folder (``LOG_FOLDER/<algo>/<env>_<n>``) with a completed checkpoint evaluation: success and
+collision rate and mean test return at the last checkpoint (and the first, to show the rise), wall-clock and training
+env steps per second (evaluation time excluded). With ``--readme`` the table replaces the block between
+``<!-- results:begin -->`` and ``<!-- results:end -->`` in that file, so the README's numbers come from the runs.
+"""
+
+import argparse
+import json
+import platform
+from pathlib import Path
+
+import pandas as pd
+import yaml
+
+from sb3_quadq.evaluation import METRICS_FILE, read_state
+
+BEGIN, END = "<!-- results:begin -->", "<!-- results:end -->"
+
+
+def run_args(run_dir: Path) -> dict:
+    for args_file in run_dir.glob("*/args.yml"):
+        return dict(yaml.load(args_file.read_text(), Loader=yaml.UnsafeLoader))
+    return {}
+
+
+def summarise_run(run_dir: Path) -> dict | None:
+    """The summary row of one run folder, or ``None`` when it has no completed checkpoint."""
+    state = read_state(run_dir)
+    if state is None or not (run_dir / METRICS_FILE).is_file():
+        return None
+    metrics = pd.read_csv(run_dir / METRICS_FILE)
+    first = metrics[metrics["checkpoint"] == metrics["checkpoint"].min()]
+    last = metrics[metrics["checkpoint"] == state["completed"]]
+    args = run_args(run_dir)
+    timing = json.loads((run_dir / "timing.json").read_text()) if (run_dir / "timing.json").is_file() else {}
+    train_seconds = timing.get("train_seconds", float("nan"))
+    return {
+        "algo": args.get("algo", run_dir.parent.name),
+        "env": args.get("env", run_dir.name.rsplit("_", 1)[0]),
+        "seed": args.get("seed"),
+        "run": run_dir.name,
+        "checkpoints": f"{state['completed']}/{state['n_checkpoints']}",
+        "steps": state["timesteps"],
+        "success_last": 100 * last["is_success"].mean(),
+        "collision_last": 100 * last["crashed"].mean(),
+        "return_first": first["return"].mean(),
+        "return_last": last["return"].mean(),
+        "wall_minutes": timing.get("wall_seconds", float("nan")) / 60,
+        "eval_share": 100 * timing.get("eval_share", float("nan")),
+        "train_steps_per_s": state["timesteps"] / train_seconds if train_seconds else float("nan"),
+        "episodes": len(last),
+    }
+
+
+def summarise(log_folder: str | Path) -> pd.DataFrame:
+    rows = [summarise_run(run) for run in sorted(Path(log_folder).glob("*/*_*")) if run.is_dir()]
+    return pd.DataFrame([row for row in rows if row is not None])
+
+
+def markdown_table(summary: pd.DataFrame) -> str:
+    if summary.empty:
+        return "_No completed runs._\n"
+    header = ("| algo | env | seed | checkpoints | steps | success (last) | collisions (last) | test return first → last "
+              "| wall-clock | eval share | train steps/s |\n|---|---|---|---|---|---|---|---|---|---|---|\n")  # fmt: skip
+    lines = [
+        f"| {r.algo} | {r.env} | {r.seed} | {r.checkpoints} | {r.steps} | {r.success_last:.0f} % | {r.collision_last:.0f} % "
+        f"| {r.return_first:.1f} → {r.return_last:.1f} | {r.wall_minutes:.1f} min | {r.eval_share:.0f} % "
+        f"| {r.train_steps_per_s:.0f} |"
+        for r in summary.sort_values(["env", "algo", "seed"]).itertuples()
+    ]
+    episodes = int(summary["episodes"].iloc[0])
+    note = (
+        f"\nLast checkpoint tested on {episodes} fixed episodes per run; machine: {platform.machine()}, "
+        f"{platform.python_implementation()} {platform.python_version()}. Written by `python -m sb3_quadq.results`.\n"
+    )
+    return header + "\n".join(lines) + "\n" + note
+
+
+def replace_block(path: Path, table: str) -> None:
+    text = path.read_text()
+    if BEGIN not in text or END not in text:
+        raise ValueError(f"{path} has no {BEGIN} ... {END} block to replace")
+    head, rest = text.split(BEGIN, 1)
+    _, tail = rest.split(END, 1)
+    path.write_text(f"{head}{BEGIN}\n{table}{END}{tail}")
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("log_folder", help="train.py's -f folder")
+    parser.add_argument("--readme", type=Path, default=None, help="file whose results block is replaced by the table")
+    args = parser.parse_args(argv)
+    table = markdown_table(summarise(args.log_folder))
+    if args.readme is not None:
+        replace_block(args.readme, table)
+    print(table)
+
+
+if __name__ == "__main__":
+    main()
