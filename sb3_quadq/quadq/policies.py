@@ -529,44 +529,6 @@ class QuadQPolicy(BasePolicy):
         return data
 
 
+# QuadQPolicy already picks CombinedExtractor for Dict observations and FlattenExtractor otherwise.
 MlpPolicy = QuadQPolicy
-
-
-class MultiInputPolicy(QuadQPolicy):
-    """QuadQ policy for Dict observations (``CombinedExtractor``); identical to ``QuadQPolicy`` on a Dict space."""
-
-    def __init__(
-        self,
-        observation_space: spaces.Dict,
-        action_space: spaces.Box,
-        lr_schedule: Schedule,
-        net_arch: list[int] | dict[str, list[int]] | None = None,
-        activation_fn: type[nn.Module] = nn.ReLU,
-        action_net: str = "auto",
-        m_structure: str = "full",
-        m_diag_min: float = 1e-3,
-        pid_t_trs_min: float = 0.1,
-        pid_error_to_action: list[list[float]] | None = None,
-        features_extractor_class: type[BaseFeaturesExtractor] | None = CombinedExtractor,
-        features_extractor_kwargs: dict[str, Any] | None = None,
-        normalize_images: bool = True,
-        optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
-        optimizer_kwargs: dict[str, Any] | None = None,
-    ) -> None:
-        super().__init__(
-            observation_space,
-            action_space,
-            lr_schedule,
-            net_arch,
-            activation_fn,
-            action_net,
-            m_structure,
-            m_diag_min,
-            pid_t_trs_min,
-            pid_error_to_action,
-            features_extractor_class,
-            features_extractor_kwargs,
-            normalize_images,
-            optimizer_class,
-            optimizer_kwargs,
-        )
+MultiInputPolicy = QuadQPolicy
