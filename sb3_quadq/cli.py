@@ -5,6 +5,7 @@ import sys
 
 COMMANDS = {
     "train": ("sb3_quadq.zoo", "train with the RL Zoo (all rl-zoo3 flags; see train.py)"),
+    "tune-rewards": ("sb3_quadq.tune_rewards", "tune the reward weights with Optuna (python -m sb3_quadq.tune_rewards)"),
 }
 
 
