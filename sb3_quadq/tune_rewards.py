@@ -36,6 +36,7 @@ import argparse
 import json
 import math
 import os
+import random
 import shutil
 import signal
 import subprocess
@@ -67,6 +68,7 @@ RANGE_FACTOR = 10.0
 METRICS_FILE = "checkpoint_metrics.csv"
 TRAIN_ENTRY = "import sys; from sb3_quadq.zoo import main; main(sys.argv[1:])"
 POLL_SECONDS = 0.5
+SCHEMA_RETRIES = 5
 
 
 class TrialFailed(RuntimeError):
@@ -185,9 +187,20 @@ def make_storage(url: str) -> optuna.storages.RDBStorage:
     """The study's storage, with heartbeats: a worker killed mid-trial (kill -9, lost machine) leaves no RUNNING
     trial forever; the next worker to start a trial records it as FAIL."""
     engine_kwargs = {"pool_pre_ping": True} if not url.startswith("sqlite") else {"connect_args": {"timeout": 60}}
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
-        return optuna.storages.RDBStorage(url, engine_kwargs=engine_kwargs, heartbeat_interval=30, grace_period=120)
+    from sqlalchemy.exc import IntegrityError, ProgrammingError
+
+    for attempt in range(SCHEMA_RETRIES):
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+                return optuna.storages.RDBStorage(url, engine_kwargs=engine_kwargs, heartbeat_interval=30, grace_period=120)
+        except (IntegrityError, ProgrammingError):
+            # Workers starting together on an empty database race to create Optuna's tables; the loser's transaction
+            # is rolled back and the tables exist on the next try.
+            if attempt == SCHEMA_RETRIES - 1:
+                raise
+            time.sleep(0.5 + random.random())
+    raise AssertionError("unreachable")
 
 
 # -- one trial -------------------------------------------------------------------------------------------------------

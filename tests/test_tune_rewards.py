@@ -1,0 +1,260 @@
+"""Reward-weight tuning (``python -m sb3_quadq.tune_rewards``): tiny studies on SQLite and on a PostgreSQL server."""
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+import uuid
+from pathlib import Path
+
+import numpy as np
+import optuna
+import pandas as pd
+import pytest
+import yaml
+from optuna.trial import TrialState
+
+from sb3_quadq import cli, tune_rewards
+from sb3_quadq.envs.rewards import RAMP_MERGE_WEIGHTS
+
+ROOT = Path(__file__).resolve().parents[1]
+POSTGRES_ENV = "SB3_QUADQ_TEST_POSTGRES_URL"
+# The committed RampMerge-v0 entry, sized for a few hundred steps (no pre-training, learning from step 100).
+TINY_CONFIG = {
+    "RampMerge-v0": dict(n_timesteps=200, policy="QuadQPolicy", learning_rate=1e-3, buffer_size=2000, learning_starts=100,
+                         batch_size=32, gamma=0.95, pretrain_steps=0, exploration_noise_std=0.1)
+}
+
+
+@pytest.fixture
+def conf_file(tmp_path):
+    path = tmp_path / "tiny.yml"
+    path.write_text(yaml.safe_dump(TINY_CONFIG))
+    return path
+
+
+def tiny_args(conf_file: Path, out: Path, storage: str, study_name: str, n_trials: int, *extra: str) -> list[str]:
+    return ["--env", "RampMerge-v0", "--algo", "quadq", "--n-trials", str(n_trials), "--n-timesteps", "200",
+            "--storage", storage, "--study-name", study_name, "--out", str(out), "--conf-file", str(conf_file),
+            "--n-checkpoints", "2", "--checkpoint-episodes", "2", "--checkpoint-envs", "2", *extra]  # fmt: skip
+
+
+def tune_cmd(*args: str) -> list[str]:
+    return [sys.executable, "-m", "sb3_quadq.tune_rewards", *args]
+
+
+def sqlite(tmp_path: Path) -> str:
+    return f"sqlite:///{tmp_path / 'study.db'}"
+
+
+# -- pieces ----------------------------------------------------------------------------------------------------------
+
+
+def test_default_ranges_are_a_decade_around_the_paper():
+    assert tune_rewards.paper_weights("RampMerge-v0") == RAMP_MERGE_WEIGHTS
+    ranges = tune_rewards.default_ranges("LaneChange-v0")
+    assert ranges["yaw_rate"] == pytest.approx((0.2, 20.0))
+    assert set(ranges) == {"lateral_deviation", "action", "yaw_rate", "time"}
+
+
+def test_summary_counts_unfinished_episodes_at_the_time_limit():
+    rows = pd.DataFrame({"checkpoint": [2] * 4, "timesteps": [200] * 4, "return": [-1.0, -2.0, -3.0, -4.0],
+                         "is_success": [1.0, 1.0, 0.0, 0.0], "crashed": [0.0, 0.0, 1.0, 0.0],
+                         "completion_time": [10.0, 12.0, math.nan, math.nan], "rms_jerk": [0.5, 1.5, 2.0, 0.0],
+                         "mean_abs_long_acc": [1.0] * 4, "mean_abs_lat_acc": [0.5] * 4, "peak_yaw_rate": [0.1] * 4,
+                         "min_gap": [5.0, 3.0, 0.0, math.inf], "min_ttc": [2.0, 1.0, 0.0, math.inf]})  # fmt: skip
+    summary = tune_rewards.summarize_checkpoint(rows, duration=40.0)
+    assert summary["collision_rate"] == 0.25
+    assert summary["success_rate"] == 0.5
+    assert summary["completion_time"] == pytest.approx((10 + 12 + 40 + 40) / 4)
+    assert summary["rms_jerk"] == pytest.approx(1.0)
+    assert summary["min_gap"] == 0.0
+    weights = {"collision_rate": 1.0, "rms_jerk": 2.0, "completion_time": 1.0}
+    assert tune_rewards.scalarized(summary, weights, 40.0) == pytest.approx(0.25 + 2.0 + 25.5 / 40)
+
+
+def test_pareto_front_and_knee():
+    points = np.array([[0.0, 1.0, 10.0], [0.0, 0.5, 12.0], [0.0, 1.0, 12.0], [0.5, 0.1, 9.0]])
+    assert list(tune_rewards.non_dominated(points)) == [True, True, False, True]
+    table = pd.DataFrame(points, columns=list(tune_rewards.OBJECTIVE_KEYS))
+    table["number"], table["state"], table["success_rate"] = range(4), "COMPLETE", [1.0, 1.0, 1.0, 0.5]
+    front = tune_rewards.pareto_front(table, min_success=0.8)  # trial 3 is infeasible
+    assert sorted(front["number"]) == [0, 1]
+    assert front.loc[front["knee"], "number"].tolist() == [0]
+
+
+def test_storage_password_is_masked():
+    url = "postgresql+psycopg2://tuner:s3cret@db.example:5432/tune"
+    assert "s3cret" not in tune_rewards.mask_url(url)
+    assert tune_rewards.mask_url(url).startswith("postgresql+psycopg2://tuner:***@db.example")
+    assert tune_rewards.scrub("could not connect with s3cret", url) == "could not connect with ***"
+    assert tune_rewards.mask_url("sqlite:///tune.db") == "sqlite:///tune.db"
+
+
+@pytest.mark.parametrize(
+    "flags, message",
+    [
+        (["--range", "action=5:0.5"], "--range 'action=5:0.5': need 0 < LOW < HIGH"),
+        (["--range", "action=0:1"], "--range 'action=0:1': need 0 < LOW < HIGH"),
+        (["--range", "action=0.1"], "--range 'action=0.1': expected NAME=LOW:HIGH with numbers"),
+        (["--range", "yaw_rate=0.1:1"], "--range 'yaw_rate=0.1:1': unknown weight 'yaw_rate'"),
+        (["--range", "action"], "--range 'action': expected NAME=VALUE"),
+        (["--n-trials", "-1"], "--n-trials must be >= 0"),
+        (["--min-success", "1.5"], "--min-success must be in [0, 1]"),
+        (["--scalarize", "--objective-weight", "comfort=1"], "unknown objective 'comfort'"),
+        (["--objective-weight", "rms_jerk=2"], "--objective-weight only applies with --scalarize"),
+    ],
+)
+def test_invalid_flags_are_clear_errors(tmp_path, conf_file, capsys, flags, message):
+    with pytest.raises(SystemExit) as error:
+        tune_rewards.main(tiny_args(conf_file, tmp_path / "out", sqlite(tmp_path), "s", 1, *flags))
+    assert error.value.code == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "study.db").exists()
+
+
+# -- studies ---------------------------------------------------------------------------------------------------------
+
+
+def test_sqlite_study_end_to_end(tmp_path, conf_file):
+    out, storage = tmp_path / "out", sqlite(tmp_path)
+    result = subprocess.run(tune_cmd(*tiny_args(conf_file, out, storage, "e2e", 2)), capture_output=True, text=True,
+                            timeout=600, cwd=tmp_path)  # fmt: skip
+    assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-3000:]
+    # The same command continues the study (here through the console entry point's table, with --export).
+    cli.main(["tune-rewards", *tiny_args(conf_file, out, storage, "e2e", 1, "--export", "0")])
+
+    study = optuna.load_study(study_name="e2e", storage=storage)
+    assert [t.state for t in study.trials] == [TrialState.COMPLETE] * 3
+    assert study.trials[0].params == pytest.approx(RAMP_MERGE_WEIGHTS)  # the paper's weights, enqueued once
+    assert len({tuple(sorted(t.params.items())) for t in study.trials}) == 3
+    for trial in study.trials:
+        assert trial.values == [trial.user_attrs[key] for key in tune_rewards.OBJECTIVE_KEYS]
+        assert 0 <= trial.user_attrs["success_rate"] <= 1 and trial.user_attrs["timesteps"] == 200
+
+    front = pd.read_csv(out / "pareto_front.csv")
+    assert len(front) >= 1 and front["knee"].sum() == 1
+    assert set(tune_rewards.OBJECTIVE_KEYS) <= set(front.columns) and "w_action" in front
+    assert len(pd.read_csv(out / "trials.csv")) == 3
+    png = (out / "pareto_front.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20_000
+    snippet = yaml.safe_load((out / "config_trial_0.yml").read_text())
+    assert snippet["RampMerge-v0"]["env_kwargs"]["config"]["reward_weights"] == pytest.approx(RAMP_MERGE_WEIGHTS)
+
+    # The knee point's snippet, written by the first run, trains unchanged through train.py --conf-file.
+    knee = int(front.loc[front["knee"], "number"].iloc[0])
+    knee_config = out / f"config_trial_{knee}.yml"
+    result = subprocess.run([sys.executable, str(ROOT / "train.py"), "--algo", "quadq", "--env", "RampMerge-v0",
+                             "--conf-file", str(knee_config), "-n", "200", "--n-checkpoints", "0", "--eval-freq", "-1",
+                             "-f", str(tmp_path / "logs")], capture_output=True, text=True, timeout=600)  # fmt: skip
+    assert result.returncode == 0, result.stderr[-3000:]
+    run_config = dict(yaml.load(next((tmp_path / "logs").glob("quadq/RampMerge-v0_*/RampMerge-v0/config.yml")).read_text(),
+                                Loader=yaml.UnsafeLoader))  # fmt: skip
+    assert run_config["env_kwargs"]["config"]["reward_weights"] == pytest.approx(study.trials[knee].params)
+
+    # Continuing with other settings would mix incomparable trials.
+    with pytest.raises(SystemExit, match="was made with --n-timesteps=200"):
+        tune_rewards.main([*tiny_args(conf_file, out, storage, "e2e", 0), "--n-timesteps", "300"])
+    with pytest.raises(SystemExit, match="--export 7: study 'e2e' has no trial 7"):
+        tune_rewards.main(tiny_args(conf_file, out, storage, "e2e", 0, "--export", "7"))
+
+
+@pytest.mark.filterwarnings("ignore:Fixed parameter action with value 5000000.0 is out of range")
+def test_failed_trial_is_recorded_and_the_study_continues(tmp_path, conf_file):
+    out, storage = tmp_path / "out", sqlite(tmp_path)
+    tune_rewards.main(tiny_args(conf_file, out, storage, "fail", 0, "--no-paper-trial"))  # creates the study
+    # Above the env's largest allowed weight (1e6): train.py's env config check raises, the trial fails.
+    optuna.load_study(study_name="fail", storage=storage).enqueue_trial({"action": 5e6})
+    tune_rewards.main(tiny_args(conf_file, out, storage, "fail", 2))
+
+    trials = optuna.load_study(study_name="fail", storage=storage).trials
+    assert [t.state for t in trials] == [TrialState.FAIL, TrialState.COMPLETE]
+    assert "Invalid config value for \"reward_weights['action']\": 5000000.0" in trials[0].user_attrs["error"]
+    table = pd.read_csv(out / "trials.csv")
+    assert table.loc[0, "state"] == "FAIL" and "reward_weights" in table.loc[0, "error"]
+    assert list(pd.read_csv(out / "pareto_front.csv")["number"]) == [1]
+
+
+def test_ctrl_c_leaves_the_storage_consistent(tmp_path, conf_file):
+    out, storage = tmp_path / "out", sqlite(tmp_path)
+    process = subprocess.Popen(tune_cmd(*tiny_args(conf_file, out, storage, "int", 3)), stdout=subprocess.PIPE,
+                               stderr=subprocess.STDOUT, text=True, cwd=tmp_path)  # fmt: skip
+    log = out / "trials" / "0" / "train.log"
+    deadline = time.monotonic() + 120
+    while not (log.is_file() and "Using cpu device" in log.read_text()):  # the training has started
+        assert process.poll() is None and time.monotonic() < deadline, process.stdout.read()
+        time.sleep(0.2)
+    process.send_signal(signal.SIGINT)
+    output, _ = process.communicate(timeout=120)
+    assert process.returncode == 130, output[-3000:]
+    trials = optuna.load_study(study_name="int", storage=storage).trials
+    assert [t.state for t in trials] == [TrialState.FAIL]
+    assert trials[0].user_attrs["error"] == "interrupted (Ctrl-C)"
+    # The trial's training was stopped with the tuner.
+    trial_folder = str(out / "trials" / "0")
+    for cmdline in Path("/proc").glob("[0-9]*/cmdline"):
+        try:
+            assert trial_folder not in cmdline.read_bytes().decode(errors="replace")
+        except OSError:  # the process ended while we looked
+            continue
+    assert (out / "trials.csv").is_file()
+
+
+def test_scalarized_study_reports_each_checkpoint(tmp_path, conf_file):
+    out, storage = tmp_path / "out", sqlite(tmp_path)
+    tune_rewards.main(tiny_args(conf_file, out, storage, "scalar", 2, "--scalarize", "--pruner-startup-trials", "1",
+                                "--objective-weight", "rms_jerk=0.5"))  # fmt: skip
+    study = optuna.load_study(study_name="scalar", storage=storage)
+    assert len(study.directions) == 1
+    for trial in study.trials:
+        assert trial.state in (TrialState.COMPLETE, TrialState.PRUNED)
+        assert list(trial.intermediate_values) == ([100, 200] if trial.state == TrialState.COMPLETE else [100])
+    first = study.trials[0]
+    attrs = first.user_attrs
+    expected = attrs["collision_rate"] + 0.5 * attrs["rms_jerk"] + attrs["completion_time"] / 40  # 40 s: the time limit
+    assert first.value == pytest.approx(expected)
+    assert first.intermediate_values[200] == pytest.approx(expected)
+    assert list(out.glob("config_trial_*.yml"))
+
+
+def postgres_url() -> str:
+    url = os.environ.get(POSTGRES_ENV)
+    if not url:
+        pytest.skip(f"no PostgreSQL server: set {POSTGRES_ENV} (CI's .ci/run starts one)")
+    return url
+
+
+def test_two_workers_on_one_postgres_server(tmp_path, conf_file):
+    url = postgres_url()  # set: the server must be reachable (a failure here is a real failure)
+    from sqlalchemy.engine import make_url
+
+    password = make_url(url).password
+    study_name = f"workers-{uuid.uuid4().hex[:8]}"
+    workers = [subprocess.Popen(tune_cmd(*tiny_args(conf_file, tmp_path / f"out{i}", url, study_name, 3)),
+                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path)
+               for i in range(2)]  # fmt: skip
+    try:
+        outputs = [worker.communicate(timeout=600)[0] for worker in workers]
+        for worker, output in zip(workers, outputs, strict=True):
+            assert worker.returncode == 0, output[-3000:]
+        study = optuna.load_study(study_name=study_name, storage=url)
+        trials = study.trials
+        assert len(trials) == 6 and all(t.state == TrialState.COMPLETE for t in trials)
+        assert sorted(t.number for t in trials) == list(range(6))
+        assert len({tuple(sorted(t.params.items())) for t in trials}) == 6
+        assert sum(t.params == pytest.approx(RAMP_MERGE_WEIGHTS) for t in trials) == 1
+        # Both workers ran trials, and each trial ran on exactly one of them.
+        folders = [sorted(int(p.name) for p in (tmp_path / f"out{i}" / "trials").iterdir()) for i in range(2)]
+        assert len(folders[0]) == len(folders[1]) == 3 and sorted(folders[0] + folders[1]) == list(range(6))
+        if password:  # never printed or written
+            assert all(password not in output for output in outputs)
+            for path in tmp_path.rglob("*"):
+                if path.is_file() and path.suffix in (".json", ".csv", ".yml", ".log", ".txt"):
+                    assert password not in path.read_text(errors="replace"), path
+    finally:
+        for worker in workers:
+            if worker.poll() is None:
+                worker.kill()
+        optuna.delete_study(study_name=study_name, storage=url)
