@@ -256,6 +256,16 @@ def last_error_line(log_path: Path) -> str:
     return lines[-1] if lines else "(empty log)"
 
 
+def _training_preexec() -> None:
+    """In the training process: its own session (a Ctrl-C reaches only the tuner, which stops it), and on Linux
+    SIGTERM when the tuner dies (kill -9), so that no orphan training goes on."""
+    os.setsid()
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        ctypes.CDLL(None).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+
+
 def stop(process: subprocess.Popen) -> None:
     """Stop a training and its children (it runs in its own session)."""
     if process.poll() is not None:
@@ -327,7 +337,7 @@ class TrialRunner:
         log_path = trial_dir / "train.log"
         with open(log_path, "w") as log:
             process = subprocess.Popen(self.command(conf_file, log_folder), cwd=trial_dir, stdout=log,
-                                       stderr=subprocess.STDOUT, start_new_session=True)  # fmt: skip
+                                       stderr=subprocess.STDOUT, preexec_fn=_training_preexec)  # fmt: skip
             try:
                 reported = 0
                 while process.poll() is None:
