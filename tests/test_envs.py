@@ -23,8 +23,10 @@ from sb3_quadq.envs.traffic import TrafficVehicle
 ENV_IDS = ["LaneChange-v0", "RampMerge-v0"]
 KMH = 1 / 3.6
 
-# PD controllers on control_error (gains from a pole placement on the linearised dynamics).
-PD_GAINS = {"LaneChange-v0": (0.36, 0.4, 3.2, 6.0), "RampMerge-v0": (1.0, 3.0, 0.3, 0.0)}
+# PD controllers on control_error (gains from a pole placement on the linearised dynamics). LaneChange-v0's second
+# channel is the lateral speed error v·sin(heading error) [m/s]: 0.128 and 0.24 are the heading gains 3.2 and 6.0 of
+# the controller on the raw heading error [rad] divided by 25 m/s (the same controller at that speed).
+PD_GAINS = {"LaneChange-v0": (0.36, 0.4, 0.128, 0.24), "RampMerge-v0": (1.0, 3.0, 0.3, 0.0)}
 
 
 def pd_action(env_id: str, obs: dict) -> np.ndarray:

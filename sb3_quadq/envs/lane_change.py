@@ -6,22 +6,37 @@ upstream end; after ``command_distance`` = 150 m the decision module commands a 
 lane, choosing at random among the feasible sides (``command_direction`` can force one). A side is feasible (MOBIL's
 safety criterion) when the bumper gaps to its leader and lagger are at least ``command_min_gap`` and neither the
 ego behind the new leader nor the new lagger behind the ego would have to brake harder than
-``command_safe_decel`` (each with its own IDM); while no side is, the command waits. Before the command the target
-lane is the start lane (lane keeping).
+``command_safe_decel`` (each with its own IDM); while no side is, the command waits, but only until the ego is
+``command_latest_distance`` = 120 m from the end of the segment (about 4 s, what a lane change and its settled
+second take at 30 m/s): a command issued later could not be completed on the segment, so the decision module keeps
+the lane instead. Before the command (and without one) the target lane is the start lane (lane keeping).
 
 Action: yaw acceleration a_lt [rad/s²], ``Box(-max_yaw_acceleration, max_yaw_acceleration)`` (default ±1.0),
 integrated to a yaw rate bounded by ``max_yaw_rate`` (default 0.5 rad/s). A positive value turns the ego to the
 right (highway-env's heading convention: y grows to the right). Longitudinal: the paper's adapted IDM.
 
 Control error (eq. 6), positive = a positive yaw acceleration is needed:
-``[lateral offset to the target-lane centre, measured to the right [m], heading error (road minus ego) [rad]]``.
+``[lateral offset to the target-lane centre, measured to the right [m], lateral speed error v·sin(road heading −
+ego heading) [m/s]]`` (``control_error_heading = "lateral_speed"``, the default). The heading channel is in m/s, the
+lateral speed the heading error produces, so that both channels of the PID action network's sum
+Σ Δs/T² + Δs'/T (eq. 6, one shared β_sen, eq. 7) are commensurate: with the raw heading error [rad]
+(``control_error_heading = "angle"``, the first version) no (a_max, β_sen, T_trs) gives a well-damped lane change
+at every speed, because each channel's derivative gain is tied to its proportional gain by its own T_trs and the
+yaw-rate damping the third-order plant (yaw acceleration → yaw rate → heading → lateral position) needs cannot be
+reached; scaled by the speed, the PID form spans every third-order lateral PD controller.
 
 Episode end: ``"success"`` once the ego has stayed within ``success_lateral_tolerance`` of the target-lane centre
-and ``success_heading_tolerance`` of the road heading for ``settle_time`` (terminated); ``"collision"``;
+and ``success_heading_tolerance`` of the road heading for ``settle_time`` (terminated), or, in an episode where the
+decision module issued no command, when the ego reaches the end of the segment so settled in its lane (the lane
+keeping it was asked for); ``"collision"``;
 ``"offroad"`` when the ego centre leaves the carriageway; ``"timeout"`` when the ego reaches the end of the
 segment unsettled (terminated) or after ``duration`` seconds (truncated). Terminal penalties:
 ``collision_penalty`` = ``offroad_penalty`` = -20, ``timeout_penalty`` = -10 (each exceeds the discounted cost of
-carrying on at γ = 0.95, about 20 steps of at most ~0.3, so ending an episode on purpose never pays).
+carrying on at γ = 0.95, about 20 steps of at most ~0.3, so ending an episode on purpose never pays). At γ = 0.95
+the lane change itself does not pay either: its comfort cost comes first and the lateral-deviation cost it saves
+comes later. The discounted return from the command is -5.7 for the scripted PD and -4.4 for staying in the lane
+and timing out at the end (docs/environments.md). A learner needs γ ≳ 0.97 (γ = 0.99 is used in
+zoo_configs/quadq_tuned.yml).
 """
 
 from __future__ import annotations
@@ -74,7 +89,7 @@ class LaneChangeEnv(DrivingTaskEnv):
             for name, scale, doc in VEHICLE_FEATURES
         ),
     )
-    CONTROL_ERROR_CHANNELS = ("lateral_offset_right [m]", "heading_error [rad]")
+    CONTROL_ERROR_CHANNELS = ("lateral_offset_right [m]", "lateral_speed_error [m/s] (or heading_error [rad])")
     JERK_AXIS = "lateral"
     TASK_SCHEMA: ClassVar[dict] = {
         "lanes_count": Key("int", 3, 7),
@@ -84,8 +99,10 @@ class LaneChangeEnv(DrivingTaskEnv):
         "command_direction": Key("choice", choices=("random", "left", "right")),
         "command_min_gap": Key("float", 0.0, 100.0),
         "command_safe_decel": Key("float", 0.1, 10.0),
+        "command_latest_distance": Key("float", 0.0, 1000.0),
         "max_yaw_acceleration": Key("float", 0.01, 10.0),
         "max_yaw_rate": Key("float", 0.01, 2.0),
+        "control_error_heading": Key("choice", choices=("lateral_speed", "angle")),
         "success_lateral_tolerance": Key("float", 0.01, 2.0),
         "success_heading_tolerance": Key("float", 0.001, 0.5),
         "settle_time": Key("float", 0.0, 10.0),
@@ -107,8 +124,10 @@ class LaneChangeEnv(DrivingTaskEnv):
                 "command_direction": "random",
                 "command_min_gap": 2.0,  # [m] decision module: smallest bumper gap to the target lane's cars
                 "command_safe_decel": 2.0,  # [m/s²] decision module (MOBIL safety): braking it may impose
+                "command_latest_distance": 120.0,  # [m] before the segment end: no command after that (lane keeping)
                 "max_yaw_acceleration": 1.0,  # [rad/s²] action bound
                 "max_yaw_rate": 0.5,  # [rad/s]
+                "control_error_heading": "lateral_speed",  # heading channel of the control error (module docstring)
                 "success_lateral_tolerance": 0.25,  # [m]
                 "success_heading_tolerance": 0.03,  # [rad]
                 "settle_time": 1.0,  # [s]
@@ -125,6 +144,12 @@ class LaneChangeEnv(DrivingTaskEnv):
             raise ValueError(
                 "Invalid config: 'ego_start' + 'command_distance' must leave at least 50 m of 'road_length', got "
                 f"{config['ego_start']} + {config['command_distance']} and {config['road_length']}"
+            )
+        if config["ego_start"] + config["command_distance"] > config["road_length"] - config["command_latest_distance"]:
+            raise ValueError(
+                "Invalid config: 'ego_start' + 'command_distance' must leave at least 'command_latest_distance' of "
+                f"'road_length', got {config['ego_start']} + {config['command_distance']}, "
+                f"{config['command_latest_distance']} and {config['road_length']}"
             )
 
     def _make_action_type(self) -> YawAccelerationAction:
@@ -194,35 +219,47 @@ class LaneChangeEnv(DrivingTaskEnv):
 
     def _update_task(self) -> None:
         ego = self.vehicle
-        if self.command == 0 and ego.position[0] >= self.command_x:
+        latest_x = self.config["road_length"] - self.config["command_latest_distance"]
+        if self.command == 0 and self.command_x <= ego.position[0] <= latest_x:
             self._issue_command()
         if self.command != 0 and self.road.ego_intent is not None and ego.lane_index[2] == self.target_lane:
             self.road.ego_intent = None  # in the lane: the followers' own IDM takes over
-        error, _ = self.control_error()
         inside = (
-            abs(error[0]) <= self.config["success_lateral_tolerance"]
-            and abs(error[1]) <= self.config["success_heading_tolerance"]
+            abs(self.lane_center_y(self.target_lane) - ego.position[1]) <= self.config["success_lateral_tolerance"]
+            and abs(self.heading_error()) <= self.config["success_heading_tolerance"]
         )
-        if self.command != 0 and inside:
-            if np.isnan(self.settle_start):
-                self.settle_start = self.time
-            if self.time - self.settle_start >= self.config["settle_time"] - 1e-9:
-                self.settled = True
-                self.metrics.completion_time = self.settle_start - self.command_time
-        else:
+        if not inside:
             self.settle_start = np.nan
+            return
+        if np.isnan(self.settle_start):
+            self.settle_start = self.time
+        if self.command != 0 and self.time - self.settle_start >= self.config["settle_time"] - 1e-9:
+            self.settled = True
+            self.metrics.completion_time = self.settle_start - self.command_time
+
+    def heading_error(self) -> float:
+        """Road heading minus ego heading [rad], wrapped to (-π, π] (the road heading is 0)."""
+        heading = self.vehicle.heading
+        return -float(np.arctan2(np.sin(heading), np.cos(heading)))
 
     def control_error(self) -> tuple[np.ndarray, np.ndarray]:
-        """Δs = [lateral offset to the target-lane centre (rightward, m), heading error (rad)] and its rate.
+        """Δs = [lateral offset to the target-lane centre (rightward, m), heading channel] and its rate.
 
-        Positive entries call for a positive (rightward) yaw acceleration.
+        The heading channel is the lateral speed error v·sin(heading error) [m/s] (``control_error_heading =
+        "lateral_speed"``) or the heading error itself [rad] (``"angle"``). Positive entries call for a positive
+        (rightward) yaw acceleration.
         """
         ego = self.vehicle
         lateral_error = self.lane_center_y(self.target_lane) - ego.position[1]
-        heading_error = -float(np.arctan2(np.sin(ego.heading), np.cos(ego.heading)))  # the road heading is 0
+        heading_error = self.heading_error()
         beta = np.arctan(0.5 * np.tan(ego.action["steering"]))
         lateral_rate = -ego.speed * np.sin(ego.heading + beta)
         heading_rate = -ego.yaw_rate
+        if self.config["control_error_heading"] == "lateral_speed":
+            # d/dt [v sin h] = v' sin h + v cos h h', with h' = -ω and v' the acceleration over the last step.
+            speed = ego.speed
+            heading_rate = self._last["long_acc"] * np.sin(heading_error) + speed * np.cos(heading_error) * heading_rate
+            heading_error = speed * np.sin(heading_error)
         return np.array([lateral_error, heading_error]), np.array([lateral_rate, heading_rate])
 
     def _reward_terms(self) -> dict[str, float]:
@@ -250,6 +287,8 @@ class LaneChangeEnv(DrivingTaskEnv):
         if self.settled:
             return True, False, "success"
         if ego.position[0] + ego.LENGTH / 2 >= self.config["road_length"]:
+            if self.command == 0 and self.time - self.settle_start >= self.config["settle_time"] - 1e-9:
+                return True, False, "success"  # no command could be issued in time: the lane was kept
             return True, False, "timeout"
         if self.time >= self.config["duration"] - 1e-9:
             return False, True, "timeout"
