@@ -142,10 +142,11 @@ class QuadQ(OffPolicyAlgorithm):
             supported_action_spaces=None,
             support_multi_env=True,
         )
-        if self.action_space is not None and not isinstance(self.action_space, spaces.Box):
+        # Without an env (``QuadQ.load(path)``) the base class sets no action_space: the saved one is restored later.
+        action_space = getattr(self, "action_space", None)
+        if action_space is not None and not isinstance(action_space, spaces.Box):
             raise TypeError(
-                f"QuadQ needs a continuous Box action space (the Q-function is quadratic in the action), "
-                f"got {self.action_space}"
+                f"QuadQ needs a continuous Box action space (the Q-function is quadratic in the action), got {action_space}"
             )
         self.target_update_interval = target_update_interval
         self.pretrain_steps = pretrain_steps
