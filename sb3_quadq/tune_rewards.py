@@ -428,6 +428,9 @@ def open_study(args: argparse.Namespace, storage: optuna.storages.BaseStorage) -
     except optuna.exceptions.DuplicatedStudyError:
         study = optuna.load_study(study_name=args.study_name, storage=storage, sampler=sampler, pruner=pruner)
         check_settings(study, settings)
+        with warnings.catch_warnings():  # trials of workers that died (no heartbeat for 120 s) become FAIL now
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            optuna.storages.fail_stale_trials(study)
         print(f"Continuing study {args.study_name!r} ({len(study.trials)} trials so far)", flush=True)
         return study
     for key, value in settings.items():
@@ -532,8 +535,9 @@ def export_trial(study: optuna.Study, number: int, args: argparse.Namespace, bas
     return path
 
 
-def plot_front(table: pd.DataFrame, front: pd.DataFrame, chosen: int | None, chosen_label: str, path: Path,
-               title: str) -> None:
+def plot_front(
+    table: pd.DataFrame, front: pd.DataFrame, chosen: int | None, chosen_label: str, path: Path, title: str
+) -> None:
     """The three pairs of objectives: every completed trial, the Pareto front, the exported trial, the paper's."""
     import matplotlib
 
@@ -611,21 +615,44 @@ def make_parser() -> argparse.ArgumentParser:
     parser.add_argument("--algo", default="quadq", help="algorithm (as train.py's --algo)")
     parser.add_argument("--n-trials", type=int, default=20, help="trials this worker runs (failed and pruned included)")
     parser.add_argument("--n-timesteps", type=int, default=None, help="training steps per trial (default: the config's)")
-    parser.add_argument("--storage", default=None, help="Optuna storage URL (default sqlite:///OUT/study.db); "
-                        "postgresql+psycopg2://USER@HOST/DB for many workers, password from the URL or PGPASSWORD")
+    parser.add_argument(
+        "--storage",
+        default=None,
+        help="Optuna storage URL (default sqlite:///OUT/study.db); "
+        "postgresql+psycopg2://USER@HOST/DB for many workers, password from the URL or PGPASSWORD",
+    )
     parser.add_argument("--study-name", default=None, help="study name (default ALGO-ENV-rewards)")
     parser.add_argument("--out", default=None, help="output folder (default tune/STUDY_NAME)")
-    parser.add_argument("--range", action="append", default=[], metavar="NAME=LOW:HIGH",
-                        help="sampling range of a weight (log-uniform; default paper value /10 to x10); repeatable")
-    parser.add_argument("--scalarize", action="store_true",
-                        help="one weighted objective (TPE, median pruner on the checkpoints) instead of NSGA-II")
-    parser.add_argument("--objective-weight", action="append", default=[], metavar="NAME=W",
-                        help=f"weight of an objective in --scalarize ({', '.join(OBJECTIVE_KEYS)}; default 1)")
+    parser.add_argument(
+        "--range",
+        action="append",
+        default=[],
+        metavar="NAME=LOW:HIGH",
+        help="sampling range of a weight (log-uniform; default paper value /10 to x10); repeatable",
+    )
+    parser.add_argument(
+        "--scalarize",
+        action="store_true",
+        help="one weighted objective (TPE, median pruner on the checkpoints) instead of NSGA-II",
+    )
+    parser.add_argument(
+        "--objective-weight",
+        action="append",
+        default=[],
+        metavar="NAME=W",
+        help=f"weight of an objective in --scalarize ({', '.join(OBJECTIVE_KEYS)}; default 1)",
+    )
     parser.add_argument("--min-success", type=float, default=0.8, help="constraint: success rate >= this (0 to 1)")
-    parser.add_argument("--export", type=int, default=None, metavar="TRIAL",
-                        help="trial whose weights go to the zoo config (default: the knee point / best trial)")
-    parser.add_argument("--conf-file", default=None, help="zoo config with the algorithm's hyperparameters "
-                        "(default zoo_configs/ALGO.yml)")
+    parser.add_argument(
+        "--export",
+        type=int,
+        default=None,
+        metavar="TRIAL",
+        help="trial whose weights go to the zoo config (default: the knee point / best trial)",
+    )
+    parser.add_argument(
+        "--conf-file", default=None, help="zoo config with the algorithm's hyperparameters (default zoo_configs/ALGO.yml)"
+    )
     parser.add_argument("--n-checkpoints", type=int, default=4, help="checkpoints per trial (the last is the result)")
     parser.add_argument("--checkpoint-episodes", type=int, default=20, help="test episodes (fixed scenarios) per checkpoint")
     parser.add_argument("--checkpoint-envs", type=int, default=10, help="test envs stepped side by side")
@@ -633,8 +660,12 @@ def make_parser() -> argparse.ArgumentParser:
     parser.add_argument("--sampler-seed", type=int, default=None, help="sampler seed (give each worker its own)")
     parser.add_argument("--population-size", type=int, default=10, help="NSGA-II population size")
     parser.add_argument("--pruner-startup-trials", type=int, default=5, help="--scalarize: trials before pruning starts")
-    parser.add_argument("--no-paper-trial", dest="paper_trial", action="store_false",
-                        help="do not enqueue the paper's weights as the first trial of a new study")
+    parser.add_argument(
+        "--no-paper-trial",
+        dest="paper_trial",
+        action="store_false",
+        help="do not enqueue the paper's weights as the first trial of a new study",
+    )
     return parser
 
 

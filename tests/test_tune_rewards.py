@@ -23,8 +23,17 @@ ROOT = Path(__file__).resolve().parents[1]
 POSTGRES_ENV = "SB3_QUADQ_TEST_POSTGRES_URL"
 # The committed RampMerge-v0 entry, sized for a few hundred steps (no pre-training, learning from step 100).
 TINY_CONFIG = {
-    "RampMerge-v0": dict(n_timesteps=200, policy="QuadQPolicy", learning_rate=1e-3, buffer_size=2000, learning_starts=100,
-                         batch_size=32, gamma=0.95, pretrain_steps=0, exploration_noise_std=0.1)
+    "RampMerge-v0": dict(
+        n_timesteps=200,
+        policy="QuadQPolicy",
+        learning_rate=1e-3,
+        buffer_size=2000,
+        learning_starts=100,
+        batch_size=32,
+        gamma=0.95,
+        pretrain_steps=0,
+        exploration_noise_std=0.1,
+    )
 }
 
 
