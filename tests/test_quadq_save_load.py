@@ -62,3 +62,11 @@ def test_resume_with_replay_buffer(tmp_path):
         assert th.allclose(p, q, atol=1e-7)
     loaded.learn(200, reset_num_timesteps=False)
     assert loaded.num_timesteps == 500
+
+
+def test_load_without_env(tmp_path):
+    model = QuadQ("QuadQPolicy", PointMassEnv(), seed=0, **FAST)
+    model.save(tmp_path / "model.zip")
+    loaded = QuadQ.load(tmp_path / "model.zip")
+    obs, _ = PointMassEnv().reset(seed=0)
+    np.testing.assert_array_equal(model.predict(obs, deterministic=True)[0], loaded.predict(obs, deterministic=True)[0])
