@@ -1,0 +1,28 @@
+# QuadQ on LaneChange-v0 with two changes from the paper's §5.2 configuration (the `LaneChange-v0` entry of
+# zoo_configs/quadq.yml, kept unchanged for reproducing the paper). Use it with
+#   python train.py --algo quadq --env LaneChange-v0 --conf-file zoo_configs/quadq_tuned.yml
+#
+# - gamma 0.99 instead of 0.95. With the Table 1 reward, at gamma 0.95 (horizon about 2 s, where a lane change
+#   takes 4-5 s) NOT changing lanes has the better discounted return from the command on: -4.4 against -5.7 for
+#   the scripted PD. The two are equal at about gamma 0.965; at 0.99 they are -15.5 and -8.0
+#   (docs/environments.md, "Discounting"). With the paper config, QuadQ learns to leave the lane change out.
+# - buffer_size 100000 instead of 2000. At gamma 0.99 with the paper's 2000 transitions (about 13 episodes)
+#   QuadQ still ended in 0 % success at 12.5k-87.5k steps (seed 0): mu learned to damp all lateral motion
+#   (T_trs of the lateral channel 3-5 s). With 100000 transitions it reached 87 % at 50k steps (30 test
+#   episodes).
+# Everything else is the paper's. Measured (seed 0, one torch thread): 100 % success on 30 test episodes at 60k-120k
+# steps; on the 100 scenarios reset(seed=1_000_000 + i): 100 % (120k), 58 % (140k, a transient collapse with
+# overshoot and offroad), 99 % success, 0 % collisions, mean return -7.97 (160k). The budget is the 160k steps
+# checked; the paper's 800k are not checked with this config, and neither is the drop at 140k understood.
+LaneChange-v0:
+  n_timesteps: 160000
+  policy: 'QuadQPolicy'
+  learning_rate: !!float 5e-4
+  buffer_size: 100000
+  learning_starts: 100
+  batch_size: 64
+  gamma: 0.99
+  tau: 1.0
+  target_update_interval: 1000
+  pretrain_steps: 1000
+  exploration_noise_std: 0.1
