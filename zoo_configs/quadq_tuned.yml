@@ -12,8 +12,9 @@
 #   episodes).
 # Everything else is the paper's. Measured (seed 0, one torch thread): 100 % success on 30 test episodes at 60k-120k
 # steps; on the 100 scenarios reset(seed=1_000_000 + i): 100 % (120k), 58 % (140k, a transient collapse with
-# overshoot and offroad), 99 % success, 0 % collisions, mean return -7.97 (160k). The budget is the 160k steps
-# checked; the paper's 800k are not checked with this config, and neither is the drop at 140k understood.
+# overshoot and offroad), 99 % success, 0 % collisions, mean return -7.97 (160k). Seed 1: 100 % on 30 episodes from
+# 60k to 160k steps; on the 100 scenarios 100 % success, 0 % collisions, mean return -7.64 (120k) and -7.81 (160k).
+# The budget is the 160k steps checked; the paper's 800k are not checked with this config, and neither is the drop at 140k understood.
 LaneChange-v0:
   n_timesteps: 160000
   policy: 'QuadQPolicy'
