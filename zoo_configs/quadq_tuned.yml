@@ -1,3 +1,5 @@
+# Tuned QuadQ variants (use with --conf-file zoo_configs/quadq_tuned.yml).
+#
 # QuadQ on LaneChange-v0 with two changes from the paper's §5.2 configuration (the `LaneChange-v0` entry of
 # zoo_configs/quadq.yml, kept unchanged for reproducing the paper). Use it with
 #   python train.py --algo quadq --env LaneChange-v0 --conf-file zoo_configs/quadq_tuned.yml
@@ -19,6 +21,25 @@ LaneChange-v0:
   n_timesteps: 160000
   policy: 'QuadQPolicy'
   learning_rate: !!float 5e-4
+  buffer_size: 100000
+  learning_starts: 100
+  batch_size: 64
+  gamma: 0.99
+  tau: 1.0
+  target_update_interval: 1000
+  pretrain_steps: 1000
+  exploration_noise_std: 0.1
+
+# QuadQ on RampMerge-v0 with the same two changes (gamma 0.99, buffer 100000), the paper's budget otherwise.
+# With the paper config (gamma 0.95) QuadQ converges to the zero action: by 133k steps a_max of the PID network is 0
+# and every checkpoint's test return is -234.16 (seed 0, 400k steps, 12 checkpoints x 100 scenarios): merging by the
+# lane-centre controller at the ramp speed succeeds in all 100 test scenarios with the paper's sparse traffic, and
+# the time saved by accelerating pays only ~5 s later, beyond the 2 s horizon of gamma 0.95 at 10 Hz.
+# With gamma 0.99 and buffer 100000 the test return rose -233 -> -219 over 25k-100k steps (seed 0, 30 episodes).
+RampMerge-v0:
+  n_timesteps: 400000
+  policy: 'QuadQPolicy'
+  learning_rate: !!float 1e-3
   buffer_size: 100000
   learning_starts: 100
   batch_size: 64
