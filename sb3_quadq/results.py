@@ -1,10 +1,11 @@
 """
-Summarise train.py runs into a Markdown table: ``python -m sb3_quadq.results LOG_FOLDER [--readme README.md]``.
+Summarise train.py runs into a Markdown table: ``python -m sb3_quadq.results LOG_FOLDER... [--readme README.md]``.
 
-One row per run folder (``LOG_FOLDER/<algo>/<env>_<n>``) with a completed checkpoint evaluation: success and
-collision rate and mean test return at the last checkpoint (and the first, to show the rise), wall-clock and training
-env steps per second (evaluation time excluded). With ``--readme`` the table replaces the block between
-``<!-- results:begin -->`` and ``<!-- results:end -->`` in that file, so the README's numbers come from the runs.
+One row per run folder (``LOG_FOLDER/<algo>/<env>_<n>``) with a completed checkpoint evaluation: its config file and
+``-params`` overrides, success and collision rate and mean test return at the last checkpoint (and the first, to show
+the rise), wall-clock and training env steps per second (evaluation time excluded). With ``--readme`` the table
+replaces the block between ``<!-- results:begin -->`` and ``<!-- results:end -->`` in that file, so the README's
+numbers come from the runs.
 """
 
 import argparse
@@ -26,6 +27,13 @@ def run_args(run_dir: Path) -> dict:
     return {}
 
 
+def config_label(args: dict) -> str:
+    """The config file of a run, with its ``-params`` overrides."""
+    label = Path(str(args.get("conf_file") or "rl_zoo3 default")).name
+    overrides = args.get("hyperparams") or {}
+    return label + "".join(f", {key}={value}" for key, value in sorted(overrides.items()))
+
+
 def summarise_run(run_dir: Path) -> dict | None:
     """The summary row of one run folder, or ``None`` when it has no completed checkpoint."""
     state = read_state(run_dir)
@@ -42,6 +50,7 @@ def summarise_run(run_dir: Path) -> dict | None:
         "env": args.get("env", run_dir.name.rsplit("_", 1)[0]),
         "seed": args.get("seed"),
         "run": run_dir.name,
+        "config": config_label(args),
         "checkpoints": f"{state['completed']}/{state['n_checkpoints']}",
         "steps": state["timesteps"],
         "success_last": 100 * last["is_success"].mean(),
@@ -55,21 +64,24 @@ def summarise_run(run_dir: Path) -> dict | None:
     }
 
 
-def summarise(log_folder: str | Path) -> pd.DataFrame:
-    rows = [summarise_run(run) for run in sorted(Path(log_folder).glob("*/*_*")) if run.is_dir()]
+def summarise(*log_folders: str | Path) -> pd.DataFrame:
+    runs = [run for folder in log_folders for run in sorted(Path(folder).glob("*/*_*")) if run.is_dir()]
+    rows = [summarise_run(run) for run in runs]
     return pd.DataFrame([row for row in rows if row is not None])
 
 
 def markdown_table(summary: pd.DataFrame) -> str:
     if summary.empty:
         return "_No completed runs._\n"
-    header = ("| algo | env | seed | checkpoints | steps | success (last) | collisions (last) | test return first → last "
-              "| wall-clock | eval share | train steps/s |\n|---|---|---|---|---|---|---|---|---|---|---|\n")  # fmt: skip
+    header = ("| algo | config | env | seed | checkpoints | steps | success (last) | collisions (last) "
+              "| test return first → last | wall-clock | eval share | train steps/s |\n"
+              "|---|---|---|---|---|---|---|---|---|---|---|---|\n")  # fmt: skip
     lines = [
-        f"| {r.algo} | {r.env} | {r.seed} | {r.checkpoints} | {r.steps} | {r.success_last:.0f} % | {r.collision_last:.0f} % "
+        f"| {r.algo} | {r.config} | {r.env} | {r.seed} | {r.checkpoints} | {r.steps} | {r.success_last:.0f} % "
+        f"| {r.collision_last:.0f} % "
         f"| {r.return_first:.1f} → {r.return_last:.1f} | {r.wall_minutes:.1f} min | {r.eval_share:.0f} % "
         f"| {r.train_steps_per_s:.0f} |"
-        for r in summary.sort_values(["env", "algo", "seed"]).itertuples()
+        for r in summary.sort_values(["env", "algo", "config", "seed"]).itertuples()
     ]
     episodes = int(summary["episodes"].iloc[0])
     note = (
@@ -90,10 +102,10 @@ def replace_block(path: Path, table: str) -> None:
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("log_folder", help="train.py's -f folder")
+    parser.add_argument("log_folders", nargs="+", help="train.py's -f folder(s)")
     parser.add_argument("--readme", type=Path, default=None, help="file whose results block is replaced by the table")
     args = parser.parse_args(argv)
-    table = markdown_table(summarise(args.log_folder))
+    table = markdown_table(summarise(*args.log_folders))
     if args.readme is not None:
         replace_block(args.readme, table)
     print(table)

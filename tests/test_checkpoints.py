@@ -170,4 +170,4 @@ def test_results_table_replaces_the_readme_block(tmp_path):
     text = readme.read_text()
     assert "old" not in text and text.endswith(f"{END}\nafter\n")
     row = next(line for line in text.splitlines() if line.startswith("| quadq |"))
-    assert "| RampMerge-v0 | 3 | 2/2 | 200 |" in row
+    assert "| quadq.yml | RampMerge-v0 | 3 | 2/2 | 200 |" in row
