@@ -14,6 +14,7 @@ in an ``ExperimentManager`` subclass that
 import argparse
 import functools
 import inspect
+import shutil
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -179,6 +180,11 @@ class QuadQExperimentManager(ExperimentManager):
         self.params_path = f"{self.save_path}/{self.env_name}"
         self.trained_agent = str(run_dir / CHECKPOINT_DIR / state["model"])
         self.continue_training = True
+        if state.get("vecnormalize"):
+            # Where the zoo looks for the statistics of a pretrained agent: <agent folder>/<env>/vecnormalize.pkl.
+            target = run_dir / CHECKPOINT_DIR / str(self.env_name) / "vecnormalize.pkl"
+            target.parent.mkdir(exist_ok=True)
+            shutil.copyfile(run_dir / CHECKPOINT_DIR / state["vecnormalize"], target)
         archive_monitor_files(run_dir, state["timesteps"])
         print(f"Resuming {run_dir} from checkpoint {state['completed']} ({state['timesteps']} of "
               f"{state['total_timesteps']} steps)")  # fmt: skip

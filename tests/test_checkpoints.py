@@ -134,6 +134,26 @@ def test_train_py_resumes_a_killed_run(tmp_path):
     assert len(list(folder.glob("*.monitor.csv"))) == 2  # the archived part and the resumed part
 
 
+def test_resume_restores_vecnormalize(tmp_path):
+    """A run with normalize: the checkpoint's VecNormalize statistics come back on resume."""
+    args = ["--algo", "quadq", "--env", "RampMerge-v0", "-n", "400", "-f", str(tmp_path), "--seed", "0",
+            "-params", "learning_starts:100", "normalize:True", *TINY]  # fmt: skip
+    result = subprocess.run(train_cmd(*args), capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stderr[-3000:]
+    folder = run_folder(tmp_path, "quadq", "RampMerge-v0")
+    # As if killed after the first checkpoint: the state file is written last, so this is what a kill leaves.
+    state_file = folder / "checkpoints" / "state.json"
+    state = json.loads(state_file.read_text())
+    assert state["vecnormalize"] == "vecnormalize_02.pkl"
+    state.update(completed=1, timesteps=200, model="checkpoint_01_200_steps.zip", vecnormalize="vecnormalize_01.pkl",
+                 replay_buffer=None)  # fmt: skip
+    state_file.write_text(json.dumps(state))
+    result = subprocess.run(train_cmd(*args, "--resume", str(folder)), capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "Loading saved VecNormalize stats" in result.stdout
+    assert read_state(folder)["completed"] == 2
+
+
 def test_bad_flags(tmp_path):
     result = subprocess.run(train_cmd("--algo", "quadq", "--env", "RampMerge-v0", "--n-checkpoints", "-1"),
                             capture_output=True, text=True, cwd=tmp_path)  # fmt: skip
