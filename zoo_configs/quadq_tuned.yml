@@ -35,7 +35,10 @@ LaneChange-v0:
 # and every checkpoint's test return is -234.16 (seed 0, 400k steps, 12 checkpoints x 100 scenarios): merging by the
 # lane-centre controller at the ramp speed succeeds in all 100 test scenarios with the paper's sparse traffic, and
 # the time saved by accelerating pays only ~5 s later, beyond the 2 s horizon of gamma 0.95 at 10 Hz.
-# With gamma 0.99 and buffer 100000 the test return rose -233 -> -219 over 25k-100k steps (seed 0, 30 episodes).
+# With gamma 0.99 and buffer 100000 (12 checkpoints x 100 scenarios): seed 0 learned to accelerate before merging,
+# test return -234.3 -> -189.8, 97 % success, 0 % collisions at 400k steps; seed 1 collapsed to the zero action by
+# the first checkpoint (33k steps: a_max pre-activation -60, so sigmoid ~5e-27 and no gradient) and stayed there
+# (test return -234.16, 100 % success). Not yet a reliable configuration for this task.
 RampMerge-v0:
   n_timesteps: 400000
   policy: 'QuadQPolicy'
