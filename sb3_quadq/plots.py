@@ -20,10 +20,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
-import yaml
 from stable_baselines3.common.monitor import load_results
 
 from sb3_quadq.evaluation import METRICS_FILE, TRACES_FILE
+from sb3_quadq.results import run_args
 
 DPI = 120
 LOSS_COLUMNS = ("train/loss", "train/critic_loss")
@@ -45,10 +45,8 @@ def training_log(log_dir: Path) -> pd.DataFrame:
 
 def env_id_of(log_dir: Path) -> str | None:
     """The env id recorded by the RL Zoo in ``<run>/<env>/args.yml``."""
-    for args_file in log_dir.glob("*/args.yml"):
-        args = dict(yaml.load(args_file.read_text(), Loader=yaml.UnsafeLoader))
-        return str(args.get("env"))
-    return None
+    env_id = run_args(log_dir).get("env")
+    return None if env_id is None else str(env_id)
 
 
 def plot_training(log_dir: Path, ax_loss: plt.Axes, ax_reward: plt.Axes, label: str | None = None) -> None:

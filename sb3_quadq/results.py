@@ -22,6 +22,7 @@ BEGIN, END = "<!-- results:begin -->", "<!-- results:end -->"
 
 
 def run_args(run_dir: Path) -> dict:
+    """The command-line arguments the RL Zoo recorded in ``<run>/<env>/args.yml`` (empty when there is none)."""
     for args_file in run_dir.glob("*/args.yml"):
         return dict(yaml.load(args_file.read_text(), Loader=yaml.UnsafeLoader))
     return {}
