@@ -132,6 +132,8 @@ def test_sqlite_study_end_to_end(tmp_path, conf_file):
     result = subprocess.run(tune_cmd(*tiny_args(conf_file, out, storage, "e2e", 2)), capture_output=True, text=True,
                             timeout=600, cwd=tmp_path)  # fmt: skip
     assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-3000:]
+    first_front = pd.read_csv(out / "pareto_front.csv")
+    knee = int(first_front.loc[first_front["knee"], "number"].iloc[0])  # the third trial may move the knee
     # The same command continues the study (here through the console entry point's table, with --export).
     cli.main(["tune-rewards", *tiny_args(conf_file, out, storage, "e2e", 1, "--export", "0")])
 
@@ -153,7 +155,6 @@ def test_sqlite_study_end_to_end(tmp_path, conf_file):
     assert snippet["RampMerge-v0"]["env_kwargs"]["config"]["reward_weights"] == pytest.approx(RAMP_MERGE_WEIGHTS)
 
     # The knee point's snippet, written by the first run, trains unchanged through train.py --conf-file.
-    knee = int(front.loc[front["knee"], "number"].iloc[0])
     knee_config = out / f"config_trial_{knee}.yml"
     result = subprocess.run([sys.executable, str(ROOT / "train.py"), "--algo", "quadq", "--env", "RampMerge-v0",
                              "--conf-file", str(knee_config), "-n", "200", "--n-checkpoints", "0", "--eval-freq", "-1",
