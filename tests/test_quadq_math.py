@@ -156,3 +156,33 @@ def test_net_arch_per_sub_network():
     assert len(same.q_net.head_nets) == 1
     with pytest.raises(ValueError, match="Unknown net_arch keys"):
         make_policy(net_arch={"critic": [64]})
+
+
+def test_mu_bound_penalty_is_zero_inside_and_grows_outside():
+    env = PointMassEnv()
+    q_net = QuadQPolicy(env.observation_space, env.action_space, ConstantSchedule(1e-3)).q_net
+    inside = {"value": th.zeros(4, 1), "a_max": th.full((4, 1), 4.9), "beta_sen": th.full((4, 1), -4.9),
+              "t_trs": th.full((4, 1), 100.0)}  # fmt: skip
+    assert q_net.mu_bound_penalty(inside).item() == 0.0
+    outside = {**inside, "a_max": th.tensor([[-7.0], [0.0], [0.0], [6.0]]), "beta_sen": th.full((4, 1), -8.0)}
+    assert q_net.mu_bound_penalty(outside).item() == pytest.approx((4 + 1) / 4 + 9)
+    q_net.mu_preactivation_bound = None
+    assert q_net.mu_bound_penalty(outside).item() == 0.0
+
+
+@pytest.mark.parametrize("bound", [5.0, None])
+def test_saturated_a_max_recovers_only_with_the_bound(bound):
+    from sb3_quadq import QuadQ
+
+    model = QuadQ("QuadQPolicy", PointMassEnv(), learning_starts=64, pretrain_steps=0, seed=0,
+                  policy_kwargs={"mu_preactivation_bound": bound})  # fmt: skip
+    with th.no_grad():
+        model.q_net.sub_network_parameters("a_max")[-1].fill_(-60.0)  # the a_max output bias: a_max ≈ 0, μ ≈ 0
+    model.learn(600)
+    with th.no_grad():
+        a_max_raw = model.q_net.heads(model.replay_buffer.sample(256).observations)["a_max"]
+    if bound is None:
+        assert (a_max_raw < -40).all()  # the sigmoid's gradient vanished: Adam cannot bring it back
+    else:
+        # Back inside the bound for most states: a_max is a usable fraction of the box again, with a gradient.
+        assert a_max_raw.median() > -5.0 and th.sigmoid(a_max_raw).mean() > 0.05

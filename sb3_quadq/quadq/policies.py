@@ -145,6 +145,8 @@ class QuadraticQNetwork(BaseModel):
     :param pid_t_trs_min: Lower bound of the transition time T_trs (keeps eq. 6 away from division by zero)
     :param pid_error_to_action: (n_actions, n_errors) map of error channels to action dimensions; ``None`` sums all
         channels into the single action when there is one, or pairs channel i with action i when the counts match
+    :param mu_preactivation_bound: Bound b on the raw μ outputs (a_max and the MLP's tanh input: |x| ≤ b; β_sen and
+        T_trs: x ≥ −b) enforced by the penalty ``mu_bound_penalty``; ``None`` disables it
     :param normalize_images: Whether to normalize images or not, dividing by 255.0
     """
 
@@ -161,11 +163,13 @@ class QuadraticQNetwork(BaseModel):
         m_diag_min: float = 1e-3,
         pid_t_trs_min: float = 0.1,
         pid_error_to_action: list[list[float]] | None = None,
+        mu_preactivation_bound: float | None = 5.0,
         normalize_images: bool = True,
     ) -> None:
         super().__init__(
             observation_space, action_space, features_extractor=features_extractor, normalize_images=normalize_images
         )
+        self.mu_preactivation_bound = mu_preactivation_bound
         self.action_dim = int(np.prod(action_space.shape))
         self.action_net = action_net
         self.m_structure = m_structure
@@ -303,7 +307,24 @@ class QuadraticQNetwork(BaseModel):
         l_mat = self.l_matrix(heads["m"])
         value = heads["value"]
         q = self.advantage(l_mat, mu, actions.flatten(1)) + value  # eq. 3
-        return {"q": q, "value": value, "mu": mu, "l": l_mat}
+        return {"q": q, "value": value, "mu": mu, "l": l_mat, "mu_bound_penalty": self.mu_bound_penalty(heads)}
+
+    def mu_bound_penalty(self, heads: dict[str, th.Tensor]) -> th.Tensor:
+        """
+        Σ mean(relu(excess)²) over the μ heads, the excess beyond ``mu_preactivation_bound`` on each saturating side.
+
+        Far out on the flat side of sigmoid / softplus / tanh the gradient vanishes, and Adam's normalised steps keep
+        pushing a head that the TD loss nudges consistently (e.g. toward a_max → 0, a zero action that then never
+        recovers). The penalty is zero inside the bound, so it leaves the paper's update unchanged there.
+        """
+        bound = self.mu_preactivation_bound
+        if bound is None:
+            return heads["value"].new_zeros(())
+        if self.action_net == "mlp":
+            excess = [heads["mu"].abs() - bound]
+        else:
+            excess = [heads["a_max"].abs() - bound, -heads["beta_sen"] - bound, -heads["t_trs"] - bound]
+        return sum(F.relu(x).square().mean() for x in excess)
 
     def state_value(self, obs: PyTorchObs) -> th.Tensor:
         """V(s) = max_a Q(s, a), shape (batch, 1); evaluates the V network alone."""
@@ -349,6 +370,9 @@ class QuadQPolicy(BasePolicy):
     :param m_diag_min: Lower bound of the diagonal of L (M = −½ L Lᵀ)
     :param pid_t_trs_min: Lower bound of the PID transition time T_trs
     :param pid_error_to_action: (n_actions, n_errors) matrix mapping error channels to actions (see ``pid_action``)
+    :param mu_preactivation_bound: Bound on the raw outputs of the μ heads, kept by a penalty added to the TD loss
+        (see ``QuadraticQNetwork.mu_bound_penalty``); with 5, a_max stays in [0.007, 0.993] of the room in the box.
+        ``None`` disables it (the paper has no such term)
     :param features_extractor_class: Features extractor; ``None`` picks ``CombinedExtractor`` for Dict observations
         and ``FlattenExtractor`` otherwise
     :param features_extractor_kwargs: Keyword arguments to pass to the features extractor
@@ -373,6 +397,7 @@ class QuadQPolicy(BasePolicy):
         m_diag_min: float = 1e-3,
         pid_t_trs_min: float = 0.1,
         pid_error_to_action: list[list[float]] | None = None,
+        mu_preactivation_bound: float | None = 5.0,
         features_extractor_class: type[BaseFeaturesExtractor] | None = None,
         features_extractor_kwargs: dict[str, Any] | None = None,
         normalize_images: bool = True,
@@ -403,6 +428,8 @@ class QuadQPolicy(BasePolicy):
             raise ValueError(f"m_diag_min must be > 0 (M must stay negative definite), got {m_diag_min}")
         if not pid_t_trs_min > 0:
             raise ValueError(f"pid_t_trs_min must be > 0, got {pid_t_trs_min}")
+        if mu_preactivation_bound is not None and not mu_preactivation_bound > 0:
+            raise ValueError(f"mu_preactivation_bound must be > 0 or None, got {mu_preactivation_bound}")
         self.net_arch = net_arch
         self.activation_fn = activation_fn
         self.net_args = {
@@ -415,6 +442,7 @@ class QuadQPolicy(BasePolicy):
             "m_diag_min": m_diag_min,
             "pid_t_trs_min": pid_t_trs_min,
             "pid_error_to_action": pid_error_to_action,
+            "mu_preactivation_bound": mu_preactivation_bound,
             "normalize_images": normalize_images,
         }
         self._build(lr_schedule)
@@ -519,6 +547,7 @@ class QuadQPolicy(BasePolicy):
                 m_diag_min=self.net_args["m_diag_min"],
                 pid_t_trs_min=self.net_args["pid_t_trs_min"],
                 pid_error_to_action=self.net_args["pid_error_to_action"],
+                mu_preactivation_bound=self.net_args["mu_preactivation_bound"],
                 lr_schedule=self._dummy_schedule,  # dummy lr schedule, not needed for loading policy alone
                 optimizer_class=self.optimizer_class,
                 optimizer_kwargs=self.optimizer_kwargs,

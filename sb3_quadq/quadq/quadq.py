@@ -220,6 +220,8 @@ class QuadQ(OffPolicyAlgorithm):
             pretraining = self.pretraining
             out = self.q_net(replay_data.observations, replay_data.actions, freeze_mu=pretraining)
             loss = self._loss_fn(out["q"], target)
+            if not pretraining:
+                loss = loss + out["mu_bound_penalty"]
             loss_value = loss.item()
             if not math.isfinite(loss_value):
                 self._raise_non_finite(loss_value, out, target)
@@ -249,6 +251,7 @@ class QuadQ(OffPolicyAlgorithm):
         self.logger.record("train/value_mean", out["value"].mean().item())
         self.logger.record("train/m_eigenvalue_mean", m_eig_mean.item())
         self.logger.record("train/mu_saturated_fraction", mu_saturated.item())
+        self.logger.record("train/mu_bound_penalty", out["mu_bound_penalty"].item())
         self.logger.record("train/pretraining", int(pretraining))
 
     def _raise_non_finite(self, loss_value: float, out: dict[str, th.Tensor], target: th.Tensor) -> None:
