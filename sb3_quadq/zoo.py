@@ -333,3 +333,7 @@ def main(argv: list[str] | None = None) -> None:
         rl_zoo3.train.train()
     finally:
         sys.argv = old_argv
+
+
+if __name__ == "__main__":
+    main()

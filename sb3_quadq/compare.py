@@ -1,0 +1,358 @@
+"""
+QuadQ against DDPG, TD3 and SAC, side by side: one command runs the matrix and writes the report.
+
+    python -m sb3_quadq.compare --algos quadq ddpg td3 sac quadq-mlp quadq-no-pretrain \\
+        --envs RampMerge-v0 LaneChange-v0 --seeds 0 1 2 --out reports/NAME
+
+Every run is a ``train.py`` run with the committed zoo config of its algorithm (``--conf-file ALGO=PATH`` picks
+another), the same budget for every algorithm (the config's, or ``--n-timesteps``) and the checkpoint evaluation
+(``--n-checkpoints`` × ``--checkpoint-episodes``). Its folder, ``OUT/runs/<algo>/<env>/seed<S>/<zoo algo>/<env>_1``,
+is a normal train.py log folder; ``OUT/runs/<algo>/<env>/seed<S>/run.json`` records its command and status.
+
+Ablations of QuadQ are entries of ``--algos``: ``quadq-mlp`` (the plain MLP action network, i.e. NAF) and
+``quadq-no-pretrain`` (``pretrain_steps: 0``); both start from QuadQ's config.
+
+Rerunning the same command skips finished runs and retries the others: an interrupted run resumes from its last
+checkpoint (``train.py --resume``), a run with no checkpoint starts over. One failing run does not stop the others.
+``--report-only`` re-renders the report (:mod:`sb3_quadq.report`) from the runs in ``OUT``.
+
+Runs go to a local pool of ``--n-jobs`` processes (one torch thread each), or with ``--backend ray`` to a Ray cluster
+(``--address``, default: a local Ray instance) as tasks of one CPU each. With several machines ``OUT`` must be a
+folder that every Ray node sees at the same path (a shared file system).
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures
+import json
+import os
+import shlex
+import shutil
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from sb3_quadq.evaluation import read_state
+
+RUN_FILE = "run.json"
+TRAIN_LOG = "train.log"
+PROGRESS_INTERVAL = 30.0  # [s] between progress lines while nothing changes
+
+
+@dataclass(frozen=True)
+class Entry:
+    """An entry of ``--algos``: a zoo algorithm and the hyperparameters changed from its config."""
+
+    algo: str
+    label: str
+    overrides: dict[str, Any] = field(default_factory=dict)
+    policy_kwargs: dict[str, Any] = field(default_factory=dict)
+
+
+ENTRIES = {
+    "quadq": Entry("quadq", "QuadQ"),
+    "quadq-mlp": Entry("quadq", "QuadQ, MLP action net (NAF)", policy_kwargs={"action_net": "mlp"}),
+    "quadq-no-pretrain": Entry("quadq", "QuadQ, no pre-training", overrides={"pretrain_steps": 0}),
+    "ddpg": Entry("ddpg", "DDPG"),
+    "td3": Entry("td3", "TD3"),
+    "sac": Entry("sac", "SAC"),
+}
+
+
+@dataclass(frozen=True)
+class Run:
+    """One cell of the matrix."""
+
+    name: str  # entry of ENTRIES
+    env: str
+    seed: int
+
+    @property
+    def entry(self) -> Entry:
+        return ENTRIES[self.name]
+
+    def log_folder(self, out: Path) -> Path:
+        """The ``-f`` folder of the run's train.py."""
+        return out / "runs" / self.name / self.env / f"seed{self.seed}"
+
+    def run_dir(self, out: Path) -> Path | None:
+        """The train.py run folder (``<algo>/<env>_<id>``), or ``None`` before the run created it."""
+        found = sorted(self.log_folder(out).glob(f"{self.entry.algo}/{self.env}_*"), key=lambda p: p.stat().st_mtime)
+        return found[-1] if found else None
+
+    def __str__(self) -> str:
+        return f"{self.name}/{self.env}/seed{self.seed}"
+
+
+@dataclass
+class Settings:
+    """What every run of the matrix shares; a finished run made with other settings is not reused."""
+
+    n_timesteps: int | None
+    n_checkpoints: int
+    checkpoint_episodes: int
+    conf_files: dict[str, str]
+    hyperparams: list[str]
+
+    def as_dict(self) -> dict[str, Any]:
+        return dict(self.__dict__)
+
+
+# -- the command of one run ------------------------------------------------------------------------------------------
+
+
+def config_entry(conf_file: Path, env: str) -> dict[str, Any]:
+    config = yaml.safe_load(conf_file.read_text()) or {}
+    if env not in config:
+        raise ValueError(f"{conf_file} has no entry for {env!r} (entries: {sorted(config)})")
+    return config[env]
+
+
+def hyperparam_args(run: Run, conf_file: Path, common: list[str]) -> list[str]:
+    """``-params`` of the run: the shared ``--hyperparams``, then the entry's own changes."""
+    params = list(common)
+    params += [f"{key}:{value!r}" for key, value in run.entry.overrides.items()]
+    if run.entry.policy_kwargs:
+        base = config_entry(conf_file, run.env).get("policy_kwargs") or "dict()"
+        extra = ", ".join(f"{key}={value!r}" for key, value in run.entry.policy_kwargs.items())
+        params.append(f"policy_kwargs:dict(**{base}, {extra})")
+    return ["-params", *params] if params else []
+
+
+def train_command(run: Run, out: Path, settings: Settings, resume: Path | None = None) -> list[str]:
+    """The train.py command line of a run (``python -m sb3_quadq.zoo`` is train.py)."""
+    conf_file = Path(settings.conf_files[run.entry.algo])
+    command = [sys.executable, "-m", "sb3_quadq.zoo", "--algo", run.entry.algo, "--env", run.env,
+               "--seed", str(run.seed), "-f", str(run.log_folder(out)), "--conf-file", str(conf_file),
+               "--num-threads", "1", "--n-checkpoints", str(settings.n_checkpoints),
+               "--checkpoint-episodes", str(settings.checkpoint_episodes), "--log-interval", "-1"]  # fmt: skip
+    if settings.n_timesteps is not None:
+        command += ["-n", str(settings.n_timesteps)]
+    command += hyperparam_args(run, conf_file, settings.hyperparams)
+    if resume is not None:
+        command += ["--resume", str(resume)]
+    return command
+
+
+def read_run_file(run: Run, out: Path) -> dict[str, Any]:
+    path = run.log_folder(out) / RUN_FILE
+    return json.loads(path.read_text()) if path.is_file() else {}
+
+
+def is_finished(run: Run, out: Path, settings: Settings) -> bool:
+    record = read_run_file(run, out)
+    if record.get("status") != "done":
+        return False
+    if record.get("settings") != settings.as_dict():
+        raise SystemExit(
+            f"compare: error: {run} in {out} was run with {record.get('settings')}, not {settings.as_dict()}; "
+            "use another --out or delete that run folder"
+        )
+    return True
+
+
+def execute(run: Run, out: Path, settings: Settings) -> dict[str, Any]:
+    """Train one run to the end (resuming it when it has a checkpoint); returns its ``run.json`` record."""
+    folder = run.log_folder(out)
+    previous = read_run_file(run, out)
+    run_dir = run.run_dir(out)
+    resume = run_dir if run_dir is not None and read_state(run_dir) is not None else None
+    if resume is None and folder.exists():
+        shutil.rmtree(folder)  # no checkpoint to go on from: start over, so the folder holds one run
+    folder.mkdir(parents=True, exist_ok=True)
+    command = train_command(run, out, settings, resume)
+    record = {"run": str(run), "status": "running", "command": shlex.join(command), "settings": settings.as_dict(),
+              "attempts": previous.get("attempts", 0) + 1, "host": os.uname().nodename, "started": time.time()}  # fmt: skip
+    write_run_file(folder, record)
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "SDL_VIDEODRIVER": "dummy", "MPLBACKEND": "Agg"}
+    start = time.monotonic()
+    with open(folder / TRAIN_LOG, "a") as log:
+        log.write(f"$ {shlex.join(command)}\n")
+        log.flush()
+        returncode = subprocess.run(command, stdout=log, stderr=subprocess.STDOUT, env=env).returncode
+    run_dir = run.run_dir(out)
+    state = read_state(run_dir) if run_dir is not None else None
+    complete = state is not None and state["completed"] == state["n_checkpoints"]
+    record.update(status="done" if returncode == 0 and complete else "failed", returncode=returncode,
+                  wall_seconds=previous.get("wall_seconds", 0.0) + time.monotonic() - start, finished=time.time(),
+                  run_dir=str(run_dir.relative_to(out)) if run_dir is not None else None)  # fmt: skip
+    write_run_file(folder, record)
+    return record
+
+
+def write_run_file(folder: Path, record: dict[str, Any]) -> None:
+    tmp = folder / (RUN_FILE + ".tmp")
+    tmp.write_text(json.dumps(record, indent=2))
+    tmp.replace(folder / RUN_FILE)
+
+
+# -- backends --------------------------------------------------------------------------------------------------------
+
+
+class Progress:
+    """One line per change (and every ``PROGRESS_INTERVAL`` s): runs done, running, failed, time left."""
+
+    def __init__(self, total: int, skipped: int, n_workers: int) -> None:
+        self.total, self.done, self.failed, self.running = total, skipped, 0, 0
+        self.n_workers = n_workers
+        self.durations: list[float] = []
+        self.start = time.monotonic()
+        self.last_line = 0.0
+
+    def finished(self, run: Run, record: dict[str, Any], log_folder: Path) -> None:
+        ok = record["status"] == "done"
+        self.done += ok
+        self.failed += not ok
+        seconds = record.get("finished", time.time()) - record.get("started", time.time())
+        self.durations.append(seconds)
+        tail = "" if ok else f" (exit {record.get('returncode')}; see {log_folder / TRAIN_LOG})"
+        print(f"[compare] {'finished' if ok else 'FAILED'}: {run} in {seconds / 60:.1f} min{tail}", flush=True)
+        self.show(force=True)
+
+    def show(self, force: bool = False) -> None:
+        now = time.monotonic()
+        if not force and now - self.last_line < PROGRESS_INTERVAL:
+            return
+        self.last_line = now
+        queued = self.total - self.done - self.failed - self.running
+        left = "unknown until a run finishes"
+        if self.durations:
+            mean = sum(self.durations) / len(self.durations)
+            left = f"~{mean * (queued + 0.5 * self.running) / max(self.n_workers, 1) / 60:.0f} min left"
+        print(f"[compare] {self.done}/{self.total} done, {self.running} running, {self.failed} failed, {queued} queued; "
+              f"{(now - self.start) / 60:.1f} min elapsed, {left}", flush=True)  # fmt: skip
+
+
+def run_local(runs: list[Run], out: Path, settings: Settings, n_jobs: int, progress: Progress) -> None:
+    with concurrent.futures.ThreadPoolExecutor(max_workers=n_jobs) as pool:  # each worker waits on one train.py
+        futures = {pool.submit(execute, run, out, settings): run for run in runs}
+        pending = set(futures)
+        while pending:
+            progress.running = min(n_jobs, len(pending))
+            done, pending = concurrent.futures.wait(pending, timeout=PROGRESS_INTERVAL, return_when="FIRST_COMPLETED")
+            for future in done:
+                run = futures[future]
+                progress.running = min(n_jobs, len(pending))
+                progress.finished(run, future.result(), run.log_folder(out))
+            progress.show()
+
+
+def run_ray(runs: list[Run], out: Path, settings: Settings, address: str | None, progress: Progress) -> None:
+    try:
+        import ray
+    except ImportError as error:
+        raise SystemExit('compare: error: --backend ray needs Ray: pip install "sb3-quadq[ray]"') from error
+    if not ray.is_initialized():
+        ray.init(address=address, log_to_driver=False)
+    progress.n_workers = max(int(ray.cluster_resources().get("CPU", 1)), 1)
+    remote = ray.remote(num_cpus=1, max_retries=0)(execute)
+    refs = {remote.remote(run, out.resolve(), settings): run for run in runs}
+    while refs:
+        progress.running = min(progress.n_workers, len(refs))
+        done, _ = ray.wait(list(refs), num_returns=1, timeout=PROGRESS_INTERVAL)
+        for ref in done:
+            run = refs.pop(ref)
+            try:
+                record = ray.get(ref)
+            except ray.exceptions.RayError as error:  # the worker died: the run is retried on the next invocation
+                print(f"[compare] Ray task of {run} failed: {error}", flush=True)
+                record = {"status": "failed", "returncode": None}
+            progress.running = min(progress.n_workers, len(refs))
+            progress.finished(run, record, run.log_folder(out))
+        progress.show()
+
+
+# -- command line ----------------------------------------------------------------------------------------------------
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(
+        prog="python -m sb3_quadq.compare", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--algos", nargs="+", default=["quadq", "ddpg", "td3", "sac"], help=f"among {list(ENTRIES)}")
+    parser.add_argument("--envs", nargs="+", default=["RampMerge-v0", "LaneChange-v0"])
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    parser.add_argument("--out", required=True, help="report folder (runs go to OUT/runs)")
+    parser.add_argument("--n-timesteps", type=int, default=None, help="budget of every run (default: each config's)")
+    parser.add_argument("--n-checkpoints", type=int, default=12, help="checkpoints per run, as train.py")
+    parser.add_argument("--checkpoint-episodes", type=int, default=100, help="test episodes per checkpoint, as train.py")
+    parser.add_argument("--n-jobs", type=int, default=1, help="runs in parallel on this machine (local backend)")
+    parser.add_argument("--backend", choices=["local", "ray"], default="local")
+    parser.add_argument("--address", default=None, help="Ray cluster address (--backend ray; default: local Ray)")
+    parser.add_argument("--conf-file", nargs="+", default=[], metavar="ALGO=PATH",
+                        help="zoo config of an algorithm instead of zoo_configs/ALGO.yml (QuadQ's ablations use quadq's)")  # fmt: skip
+    parser.add_argument("--hyperparams", nargs="+", default=[], metavar="KEY:VALUE",
+                        help="overrides for every run, as train.py -params (e.g. gamma:0.99)")  # fmt: skip
+    parser.add_argument("--report-only", action="store_true", help="only re-render the report from the runs in OUT")
+    args = parser.parse_args(argv)
+    unknown = [name for name in args.algos if name not in ENTRIES]
+    if unknown:
+        parser.error(f"--algos: unknown {unknown}; allowed: {list(ENTRIES)}")
+    for flag, value, low in (("--n-checkpoints", args.n_checkpoints, 1), ("--checkpoint-episodes", args.checkpoint_episodes, 1),
+                             ("--n-jobs", args.n_jobs, 1), ("--n-timesteps", args.n_timesteps, 1)):  # fmt: skip
+        if value is not None and value < low:
+            parser.error(f"{flag} must be >= {low}, got {value}")
+    if len(set(args.seeds)) != len(args.seeds):
+        parser.error(f"--seeds: repeated seeds in {args.seeds}")
+    if any(":" not in item for item in args.hyperparams):
+        parser.error(f"--hyperparams: expected KEY:VALUE items, got {args.hyperparams}")
+    args.conf_files = conf_files(parser, args.conf_file, {ENTRIES[name].algo for name in args.algos})
+    return args
+
+
+def conf_files(parser: argparse.ArgumentParser, items: list[str], algos: set[str]) -> dict[str, str]:
+    from sb3_quadq.zoo import default_config_file
+
+    files = {algo: str(default_config_file(algo)) for algo in sorted(algos)}
+    for item in items:
+        algo, sep, path = item.partition("=")
+        if not sep or algo not in algos:
+            parser.error(f"--conf-file {item!r}: expected ALGO=PATH with ALGO among {sorted(algos)}")
+        if not Path(path).is_file():
+            parser.error(f"--conf-file {item!r}: no such file")
+        files[algo] = str(Path(path).resolve())
+    return files
+
+
+def main(argv: list[str] | None = None) -> None:
+    from sb3_quadq import report
+
+    args = parse_args(argv)
+    out = Path(args.out)
+    if not args.report_only:
+        settings = Settings(args.n_timesteps, args.n_checkpoints, args.checkpoint_episodes, args.conf_files,
+                            args.hyperparams)  # fmt: skip
+        runs = [Run(name, env, seed) for env in args.envs for name in args.algos for seed in args.seeds]
+        for run in runs:  # a missing config entry is an error before anything runs
+            config_entry(Path(settings.conf_files[run.entry.algo]), run.env)
+        out.mkdir(parents=True, exist_ok=True)
+        todo = [run for run in runs if not is_finished(run, out, settings)]
+        n_workers = args.n_jobs if args.backend == "local" else 1
+        progress = Progress(len(runs), len(runs) - len(todo), n_workers)
+        print(f"[compare] {len(runs)} runs, {len(runs) - len(todo)} finished before, {len(todo)} to run "
+              f"({args.backend} backend)", flush=True)  # fmt: skip
+        invocation = {"command": shlex.join(["python", "-m", "sb3_quadq.compare", *(sys.argv[1:] if argv is None else argv)]),
+                      "time": time.time(), "settings": settings.as_dict(), "backend": args.backend}  # fmt: skip
+        history = out / "invocations.jsonl"
+        with open(history, "a") as f:
+            f.write(json.dumps(invocation) + "\n")
+        if args.backend == "local":
+            run_local(todo, out, settings, args.n_jobs, progress)
+        else:
+            run_ray(todo, out, settings, args.address, progress)
+    written = report.write_report(out)
+    print(f"[compare] report: {', '.join(str(path) for path in written)}", flush=True)
+    failed = [r for r in report.discover_runs(out) if read_run_file(r, out).get("status") != "done"]
+    if failed and not args.report_only:
+        print(f"[compare] {len(failed)} runs not finished: {', '.join(map(str, failed))}; rerun the command to retry them")
+        raise SystemExit(1)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,492 @@
+"""
+The comparison report of :mod:`sb3_quadq.compare`: ``report.html``, ``report.md``, ``results.csv``, ``figures/*.png``.
+
+- ``results.csv``: one row per algorithm × env × seed × checkpoint (means over the checkpoint's test episodes).
+- Per env: learning curves (mean test return per checkpoint, 95 % stratified-bootstrap CI over seeds) and success
+  rate curves; the paper's Fig. 6 panels at each algorithm's last checkpoint (first seed); the final-performance
+  table.
+- Final performance is measured on the last checkpoint's test episodes, which are the same scenarios for every run.
+  rliable's score matrix is runs × tasks with the seeds as runs and the test scenarios as tasks: IQM and mean over
+  all seed × scenario returns, 95 % CIs by stratified bootstrap (seeds resampled within each scenario), and the
+  probability of improvement P(QuadQ > X), the chance that on a test scenario a QuadQ seed beats a seed of X.
+- The provenance: the commands, package versions, seeds and hardware.
+"""
+
+from __future__ import annotations
+
+import html
+import importlib.metadata
+import warnings
+import json
+import os
+import platform
+import shutil
+import subprocess
+import time
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+
+from sb3_quadq import plots
+from sb3_quadq.compare import ENTRIES, RUN_FILE, Run, read_run_file
+from sb3_quadq.evaluation import METRICS_FILE, TRACES_FILE, read_state
+
+REPS = 2000  # bootstrap resamples
+SUCCESS_THRESHOLD = 0.9  # "env steps to first reach 90 % success"
+PACKAGES = ("sb3-quadq", "stable-baselines3", "sb3-contrib", "rl-zoo3", "torch", "gymnasium", "highway-env", "numpy",
+            "pandas", "rliable", "matplotlib", "optuna", "ray")  # fmt: skip
+METRIC_COLUMNS = {  # results.csv column: (checkpoint_metrics.csv column, aggregation over the test episodes)
+    "return_mean": ("return", "mean"),
+    "return_std": ("return", "std"),
+    "success_rate": ("is_success", "mean"),
+    "collision_rate": ("crashed", "mean"),
+    "rms_jerk": ("rms_jerk", "mean"),
+    "mean_abs_long_acc": ("mean_abs_long_acc", "mean"),
+    "mean_abs_lat_acc": ("mean_abs_lat_acc", "mean"),
+    "completion_time": ("completion_time", "mean"),  # NaN for episodes that did not succeed
+}
+
+
+# -- data ------------------------------------------------------------------------------------------------------------
+
+
+def discover_runs(out: Path) -> list[Run]:
+    """The runs with a ``run.json`` under ``OUT/runs``, in ``--algos`` order of :data:`ENTRIES`."""
+    runs = []
+    for record in sorted(out.glob(f"runs/*/*/seed*/{RUN_FILE}")):
+        name, env, seed = record.parts[-4], record.parts[-3], record.parts[-2]
+        if name in ENTRIES:
+            runs.append(Run(name, env, int(seed.removeprefix("seed"))))
+    order = list(ENTRIES)
+    return sorted(runs, key=lambda r: (r.env, order.index(r.name), r.seed))
+
+
+def collect(out: Path) -> tuple[pd.DataFrame, pd.DataFrame, dict[Run, pd.DataFrame]]:
+    """``results.csv`` rows, one row per run (status, timing) and each run's last-checkpoint episodes."""
+    rows, run_rows, finals = [], [], {}
+    for run in discover_runs(out):
+        record = read_run_file(run, out)
+        run_dir = run.run_dir(out)
+        state = read_state(run_dir) if run_dir is not None else None
+        timing = _json(run_dir / "timing.json") if run_dir is not None else {}
+        train_seconds = timing.get("train_seconds")
+        info = {"algo": run.name, "env": run.env, "seed": run.seed, "status": record.get("status", "unknown"),
+                "checkpoints": f"{state['completed']}/{state['n_checkpoints']}" if state else "0",
+                "timesteps": state["timesteps"] if state else 0, "wall_seconds": record.get("wall_seconds", np.nan),
+                "train_steps_per_s": state["timesteps"] / train_seconds if state and train_seconds else np.nan,
+                "eval_share": timing.get("eval_share", np.nan), "host": record.get("host"),
+                "command": record.get("command", "")}  # fmt: skip
+        run_rows.append(info)
+        if state is None or not (run_dir / METRICS_FILE).is_file():
+            continue
+        metrics = pd.read_csv(run_dir / METRICS_FILE)
+        metrics = metrics[metrics["checkpoint"] <= state["completed"]]
+        for (checkpoint, timesteps), episodes in metrics.groupby(["checkpoint", "timesteps"]):
+            row = {"algo": run.name, "env": run.env, "seed": run.seed, "checkpoint": checkpoint, "timesteps": timesteps,
+                   "episodes": len(episodes)}  # fmt: skip
+            row.update({name: episodes[column].agg(how) for name, (column, how) in METRIC_COLUMNS.items()})
+            row.update(wall_seconds=info["wall_seconds"], train_steps_per_s=info["train_steps_per_s"])
+            rows.append(row)
+        if info["status"] == "done":
+            finals[run] = metrics[metrics["checkpoint"] == state["completed"]].sort_values("episode")
+    return pd.DataFrame(rows), pd.DataFrame(run_rows), finals
+
+
+def _json(path: Path) -> dict[str, Any]:
+    return json.loads(path.read_text()) if path.is_file() else {}
+
+
+def score_matrix(finals: dict[Run, pd.DataFrame], env: str, algo: str) -> np.ndarray | None:
+    """Final test returns, seeds × scenarios (rows in seed order), or ``None`` when no run finished."""
+    runs = sorted((run for run in finals if run.env == env and run.name == algo), key=lambda r: r.seed)
+    if not runs:
+        return None
+    n = min(len(finals[run]) for run in runs)  # the same scenarios: episode i is reset(seed=base + i) in every run
+    return np.stack([finals[run]["return"].to_numpy()[:n] for run in runs])
+
+
+# -- statistics (rliable) --------------------------------------------------------------------------------------------
+
+
+def final_estimates(scores: np.ndarray, seed: int = 0) -> dict[str, tuple[float, float, float]]:
+    """IQM and mean of the final returns with 95 % stratified-bootstrap CIs: ``{name: (point, low, high)}``."""
+    from rliable import library as rly
+    from rliable import metrics
+
+    def aggregate(x: np.ndarray) -> np.ndarray:
+        return np.array([metrics.aggregate_iqm(x), metrics.aggregate_mean(x)])
+
+    points, intervals = _interval_estimates(rly, {"x": scores}, aggregate, reps=REPS,
+                                                   random_state=np.random.RandomState(seed))  # fmt: skip
+    return {name: (points["x"][i], intervals["x"][0][i], intervals["x"][1][i]) for i, name in enumerate(("iqm", "mean"))}
+
+
+def probability_of_improvement(x: np.ndarray, y: np.ndarray, seed: int = 0) -> tuple[float, float, float]:
+    """P(X > Y) over the shared test scenarios, with its 95 % stratified-bootstrap CI."""
+    from rliable import library as rly
+    from rliable import metrics
+
+    n = min(x.shape[1], y.shape[1])
+    points, intervals = _interval_estimates(rly, {"pair": (x[:, :n], y[:, :n])}, metrics.probability_of_improvement,
+                                                   reps=REPS, random_state=np.random.RandomState(seed))  # fmt: skip
+    low, high = np.ravel(intervals["pair"])
+    return float(points["pair"]), float(low), float(high)
+
+
+def _interval_estimates(rly, *args, **kwargs):
+    with warnings.catch_warnings():  # arch (under rliable) deprecates the RandomState that rliable passes it
+        warnings.simplefilter("ignore", FutureWarning)
+        return rly.get_interval_estimates(*args, **kwargs)
+
+
+def curve_estimates(curves: np.ndarray, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-checkpoint mean over seeds and its 95 % bootstrap CI; ``curves`` is seeds × checkpoints."""
+    from rliable import library as rly
+
+    if curves.shape[0] < 2:
+        return curves[0], curves[0], curves[0]
+    points, intervals = _interval_estimates(rly, {"c": curves}, lambda x: x.mean(axis=0), reps=REPS,
+                                                   random_state=np.random.RandomState(seed))  # fmt: skip
+    return points["c"], intervals["c"][0], intervals["c"][1]
+
+
+def steps_to_success(results: pd.DataFrame, threshold: float = SUCCESS_THRESHOLD) -> pd.Series:
+    """Per seed, the env steps of the first checkpoint with a success rate ≥ ``threshold`` (NaN if never)."""
+    reached = results[results["success_rate"] >= threshold - 1e-9]
+    first = reached.groupby("seed")["timesteps"].min()
+    return first.reindex(sorted(results["seed"].unique()))
+
+
+# -- tables ----------------------------------------------------------------------------------------------------------
+
+
+def final_table(env: str, results: pd.DataFrame, runs: pd.DataFrame, finals: dict[Run, pd.DataFrame]) -> pd.DataFrame:
+    """The final-performance table of one env, one row per algorithm (formatted strings)."""
+    env_results, env_runs = results[results["env"] == env], runs[runs["env"] == env]
+    algos = [name for name in ENTRIES if name in set(env_runs["algo"])]
+    reference = score_matrix(finals, env, "quadq")
+    rows = []
+    for algo in algos:
+        scores = score_matrix(finals, env, algo)
+        algo_runs = env_runs[env_runs["algo"] == algo]
+        done = algo_runs[algo_runs["status"] == "done"]
+        last = env_results[env_results["algo"] == algo].sort_values("checkpoint").groupby("seed").tail(1)
+        last = last[last["seed"].isin(done["seed"])]
+        row = {"algorithm": ENTRIES[algo].label, "runs done": f"{len(done)}/{len(algo_runs)}"}
+        if scores is not None:
+            estimates = final_estimates(scores)
+            row["IQM return [95 % CI]"] = _interval(*estimates["iqm"])
+            row["mean return [95 % CI]"] = _interval(*estimates["mean"])
+        row["success"] = _percent(last["success_rate"].mean())
+        row["collisions"] = _percent(last["collision_rate"].mean())
+        row["RMS jerk [m/s³]"] = _number(last["rms_jerk"].mean(), 2)
+        row["mean abs. long. / lat. acc. [m/s²]"] = (
+            f"{_number(last['mean_abs_long_acc'].mean(), 2)} / {_number(last['mean_abs_lat_acc'].mean(), 2)}"
+        )
+        row["completion time [s]"] = _number(last["completion_time"].mean(), 1)
+        if reference is not None and scores is not None and algo != "quadq":
+            row["P(QuadQ > algo) [95 % CI]"] = _interval(*probability_of_improvement(reference, scores), digits=2)
+        else:
+            row["P(QuadQ > algo) [95 % CI]"] = "–"
+        reached = steps_to_success(env_results[env_results["algo"] == algo]) if len(last) else pd.Series(dtype=float)
+        row["steps to 90 % success"] = (
+            f"{reached.median():,.0f} ({reached.notna().sum()}/{len(reached)} seeds)" if reached.notna().any()
+            else f"not reached (0/{len(reached)} seeds)"
+        )  # fmt: skip
+        row["wall-clock per run [min]"] = _number(done["wall_seconds"].mean() / 60, 1)
+        row["train steps/s"] = _number(done["train_steps_per_s"].mean(), 0)
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def _interval(point: float, low: float, high: float, digits: int = 1) -> str:
+    return f"{point:.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]"
+
+
+def _percent(value: float) -> str:
+    return "–" if pd.isna(value) else f"{100 * value:.0f} %"
+
+
+def _number(value: float, digits: int) -> str:
+    return "–" if pd.isna(value) else f"{value:,.{digits}f}"
+
+
+def markdown_table(frame: pd.DataFrame) -> str:
+    cells = [[str(value).replace("|", "\\|") for value in row] for row in frame.itertuples(index=False)]
+    lines = ["| " + " | ".join(frame.columns) + " |", "|" + "---|" * len(frame.columns)]
+    return "\n".join(lines + ["| " + " | ".join(row) + " |" for row in cells])
+
+
+# -- figures ---------------------------------------------------------------------------------------------------------
+
+
+def plot_curves(env: str, results: pd.DataFrame, path: Path) -> Path:
+    """Mean test return and success rate per checkpoint, one line per algorithm, 95 % CI over seeds shaded."""
+    fig, (ax_return, ax_success) = plt.subplots(1, 2, figsize=(13, 4.6))
+    env_results = results[results["env"] == env]
+    for algo in [name for name in ENTRIES if name in set(env_results["algo"])]:
+        rows = env_results[env_results["algo"] == algo]
+        # Checkpoints every seed reached, so each point averages the same seeds.
+        table = rows.pivot_table(index="seed", columns="timesteps", values=["return_mean", "success_rate"])
+        table = table.dropna(axis=1)
+        if table.empty:
+            continue
+        steps = table["return_mean"].columns.to_numpy()
+        label = f"{ENTRIES[algo].label} ({len(table)} seeds)"
+        for ax, column, scale in ((ax_return, "return_mean", 1.0), (ax_success, "success_rate", 100.0)):
+            mean, low, high = curve_estimates(scale * table[column].to_numpy())
+            (line,) = ax.plot(steps, mean, marker="o", ms=3, label=label)
+            ax.fill_between(steps, low, high, color=line.get_color(), alpha=0.2)
+    ax_return.set(title="Mean test return per checkpoint (95 % CI over seeds)", xlabel="training steps",
+                  ylabel="mean test return")  # fmt: skip
+    ax_success.set(title="Success rate per checkpoint (95 % CI over seeds)", xlabel="training steps",
+                   ylabel="% of test episodes", ylim=(-2, 102))  # fmt: skip
+    for ax in (ax_return, ax_success):
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize="small")
+    fig.suptitle(f"{env}: learning curves")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def plot_last_checkpoints(env: str, out: Path, runs: list[Run], path: Path) -> Path | None:
+    """The paper's Fig. 6 panel of each algorithm's last checkpoint (its first seed), side by side."""
+    panels = []
+    for name in [n for n in ENTRIES if any(r.name == n and r.env == env for r in runs)]:
+        run = min((r for r in runs if r.name == name and r.env == env), key=lambda r: r.seed)
+        run_dir = run.run_dir(out)
+        if run_dir is None or not (run_dir / TRACES_FILE).is_file():
+            continue
+        traces = pd.read_csv(run_dir / TRACES_FILE)
+        if not traces.empty:
+            panels.append((run, traces[traces["checkpoint"] == traces["checkpoint"].max()]))
+    if not panels:
+        return None
+    n_cols = min(3, len(panels))
+    n_rows = -(-len(panels) // n_cols)
+    fig, axes = plt.subplots(n_rows, n_cols, figsize=(6.2 * n_cols, 4.4 * n_rows), squeeze=False, sharey=True)
+    for ax, (run, traces) in zip(axes.flat, panels, strict=False):
+        title = f"{ENTRIES[run.name].label}, seed {run.seed}, {int(traces['timesteps'].iloc[0]):,} steps"
+        if env.startswith("LaneChange"):
+            plots.plot_lane_change(traces, ax, title)
+        else:
+            plots.plot_ramp_merge(traces, ax, title, dt=0.1)
+            ax.get_legend().remove()
+    for ax in list(axes.flat)[len(panels) :]:
+        ax.set_visible(False)
+    what = "lane-change trajectories" if env.startswith("LaneChange") else "ramp-merge acceleration profiles"
+    fig.suptitle(f"{env}: {what} at the last checkpoint (paper Fig. 6)")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def _save(fig: plt.Figure, path: Path) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+# -- provenance ------------------------------------------------------------------------------------------------------
+
+
+def provenance(out: Path) -> dict[str, Any]:
+    versions = {}
+    for package in PACKAGES:
+        try:
+            versions[package] = importlib.metadata.version(package)
+        except importlib.metadata.PackageNotFoundError:
+            continue
+    invocations = [json.loads(line) for line in (out / "invocations.jsonl").read_text().splitlines() if line.strip()] \
+        if (out / "invocations.jsonl").is_file() else []  # fmt: skip
+    return {
+        "versions": {"python": platform.python_version(), **versions},
+        "git_commit": _git_commit(),
+        "hardware": hardware(),
+        "invocations": invocations,
+        "written": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
+    }
+
+
+def hardware() -> str:
+    cpu = platform.processor() or platform.machine()
+    cpuinfo = Path("/proc/cpuinfo")
+    if cpuinfo.is_file():
+        models = [line.split(":", 1)[1].strip() for line in cpuinfo.read_text().splitlines() if line.startswith("model name")]
+        cpu = models[0] if models else cpu
+    memory = ""
+    meminfo = Path("/proc/meminfo")
+    if meminfo.is_file():
+        total_kb = int(meminfo.read_text().split()[1])
+        memory = f", {total_kb / 2**20:.0f} GiB RAM"
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return f"{platform.system()} {platform.release()}, {cpu}, {cores} cores available{memory}; no GPU used (CPU runs)"
+
+
+def _git_commit() -> str | None:
+    root = Path(__file__).resolve().parents[1]
+    if not (root / ".git").exists() or shutil.which("git") is None:
+        return None
+    commit = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip()
+    dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"], capture_output=True,
+                           text=True).stdout.strip()  # fmt: skip
+    return (commit + (" (with uncommitted changes)" if dirty else "")) or None
+
+
+# -- the report ------------------------------------------------------------------------------------------------------
+
+
+def write_report(out: str | Path) -> list[Path]:
+    """Write ``results.csv``, ``figures/*.png``, ``report.md`` and ``report.html`` in ``out``; returns the files."""
+    out = Path(out)
+    results, runs, finals = collect(out)
+    all_runs = discover_runs(out)
+    if results.empty:
+        results = pd.DataFrame(columns=["algo", "env", "seed", "checkpoint", "timesteps", "episodes", *METRIC_COLUMNS])
+    results.to_csv(out / "results.csv", index=False)
+    written = [out / "results.csv"]
+    sections = []
+    for env in sorted({run.env for run in all_runs}):
+        figures = [plot_curves(env, results, out / "figures" / f"{env}_curves.png")]
+        fig6 = plot_last_checkpoints(env, out, [r for r in all_runs if r in finals], out / "figures" / f"{env}_fig6.png")
+        figures += [fig6] if fig6 is not None else []
+        written += figures
+        sections.append((env, final_table(env, results, runs, finals), [p.relative_to(out) for p in figures]))
+    info = provenance(out)
+    (out / "provenance.json").write_text(json.dumps(info, indent=2, default=str))
+    (out / "report.md").write_text(render_markdown(sections, runs, info))
+    (out / "report.html").write_text(render_html(sections, runs, info))
+    return [*written, out / "provenance.json", out / "report.md", out / "report.html"]
+
+
+def settings_lines(info: dict[str, Any], runs: pd.DataFrame) -> list[str]:
+    settings = info["invocations"][-1]["settings"] if info["invocations"] else {}
+    budget = settings.get("n_timesteps") or "each zoo config's n_timesteps"
+    seeds = ", ".join(str(s) for s in sorted(runs["seed"].unique())) if len(runs) else "–"
+    lines = [
+        f"Budget: {budget} env steps per run, the same for every algorithm; {settings.get('n_checkpoints', '?')} "
+        f"checkpoints × {settings.get('checkpoint_episodes', '?')} deterministic test episodes (the same scenarios "
+        "in every run).",
+        f"Seeds: {seeds}. Runs: {int((runs['status'] == 'done').sum()) if len(runs) else 0} finished of {len(runs)}.",
+        "Zoo configs: " + ", ".join(f"{algo}: `{path}`" for algo, path in settings.get("conf_files", {}).items()) + ".",
+    ]
+    if settings.get("hyperparams"):
+        lines.append("Overrides for every run (`-params`): " + ", ".join(f"`{h}`" for h in settings["hyperparams"]) + ".")
+    return lines
+
+
+def render_markdown(sections: list, runs: pd.DataFrame, info: dict[str, Any]) -> str:
+    parts = ["# QuadQ against DDPG, TD3 and SAC", "", *[f"- {line}" for line in settings_lines(info, runs)], "",
+             _STATISTICS_NOTE, ""]  # fmt: skip
+    for env, table, figures in sections:
+        parts += [f"## {env}", "", markdown_table(table), ""]
+        parts += [f"![{env} {path.stem}]({path.as_posix()})" for path in figures] + [""]
+    parts += ["## Reproducing", "", "Commands (in order):", ""]
+    parts += [f"    {inv['command']}" for inv in info["invocations"]] + [""]
+    parts += ["Each run's train.py command is in its `runs/<algo>/<env>/seed<S>/run.json` and in the table below.", ""]
+    parts += [f"- Code: sb3-quadq commit `{info['git_commit']}`" if info["git_commit"] else "- Code: sb3-quadq (no git commit)"]
+    parts += [f"- Hardware: {info['hardware']}", "- Versions: " + ", ".join(f"{k} {v}" for k, v in info["versions"].items())]
+    parts += [f"- Written: {info['written']}", "", "### Runs", ""]
+    parts += [markdown_table(run_table(runs)), ""]
+    return "\n".join(parts)
+
+
+_STATISTICS_NOTE = (
+    "Final performance is the last checkpoint's test episodes. IQM / mean of the test return with 95 % stratified-"
+    "bootstrap CIs (rliable; runs = seeds, tasks = the shared test scenarios); P(QuadQ > algo) is rliable's "
+    "probability of improvement over the same scenarios. Success, collisions, RMS jerk, accelerations and completion "
+    "time (successful episodes) are means over seeds of the last checkpoint; steps to 90 % success is the median over "
+    "the seeds that reached it. Learning-curve bands are 95 % bootstrap CIs over seeds."
+)
+
+
+def run_table(runs: pd.DataFrame) -> pd.DataFrame:
+    if runs.empty:
+        return pd.DataFrame(columns=["algo", "env", "seed", "status"])
+    table = runs[["algo", "env", "seed", "status", "checkpoints", "timesteps", "wall_seconds", "train_steps_per_s", "host",
+                  "command"]].copy()  # fmt: skip
+    table["wall_seconds"] = (table["wall_seconds"] / 60).map(lambda v: _number(v, 1))
+    table["train_steps_per_s"] = table["train_steps_per_s"].map(lambda v: _number(v, 0))
+    table["command"] = table["command"].map(lambda c: f"`{c}`" if c else "")
+    return table.rename(columns={"wall_seconds": "wall-clock [min]", "train_steps_per_s": "train steps/s"})
+
+
+def render_html(sections: list, runs: pd.DataFrame, info: dict[str, Any]) -> str:
+    body = ["<h1>QuadQ against DDPG, TD3 and SAC</h1>", "<ul>"]
+    body += [f"<li>{_inline_code(html.escape(line))}</li>" for line in settings_lines(info, runs)] + ["</ul>"]
+    body += [f"<p class='note'>{html.escape(_STATISTICS_NOTE)}</p>"]
+    for env, table, figures in sections:
+        body += [f"<h2>{html.escape(env)}</h2>", table.to_html(index=False, border=0, classes="results")]
+        body += [f"<figure><img src='{path.as_posix()}' alt='{html.escape(env)} {path.stem}'></figure>" for path in figures]
+    body += ["<h2>Reproducing</h2>", "<p>Commands (in order):</p>"]
+    body += [f"<pre>{html.escape(inv['command'])}</pre>" for inv in info["invocations"]]
+    body += ["<ul>", f"<li>Code: sb3-quadq commit <code>{html.escape(str(info['git_commit']))}</code></li>",
+             f"<li>Hardware: {html.escape(info['hardware'])}</li>",
+             "<li>Versions: " + html.escape(", ".join(f"{k} {v}" for k, v in info["versions"].items())) + "</li>",
+             f"<li>Written: {html.escape(info['written'])}</li>", "</ul>", "<h3>Runs</h3>",
+             run_table(runs).to_html(index=False, border=0, classes="runs")]  # fmt: skip
+    return _HTML.format(body="\n".join(body))
+
+
+def _inline_code(text: str) -> str:
+    parts = text.split("`")
+    return "".join(f"<code>{part}</code>" if i % 2 else part for i, part in enumerate(parts))
+
+
+_HTML = """<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>QuadQ comparison report</title>
+<style>
+body {{ font-family: sans-serif; margin: 2em auto; max-width: 1400px; color: #222; }}
+table {{ border-collapse: collapse; margin: 1em 0; font-size: 0.9em; }}
+th, td {{ border-bottom: 1px solid #ccc; padding: 4px 8px; text-align: left; vertical-align: top; }}
+th {{ background: #f0f0f0; }}
+table.runs td:last-child {{ font-family: monospace; font-size: 0.8em; }}
+img {{ max-width: 100%; }}
+pre {{ background: #f6f6f6; padding: 0.5em; white-space: pre-wrap; }}
+.note {{ color: #555; }}
+</style></head>
+<body>
+{body}
+</body></html>
+"""
+
+
+# -- looking at it ---------------------------------------------------------------------------------------------------
+
+
+def check_in_chromium(report_html: str | Path, screenshot: str | Path | None = None, width: int = 1400) -> list[str]:
+    """
+    Open the report in headless Chromium (selenium + chromedriver) and return what a reader would see broken.
+
+    :return: problems: images that did not load, severe browser-console messages; empty when the page is fine
+    """
+    from selenium import webdriver
+    from selenium.webdriver.chrome.service import Service
+
+    options = webdriver.ChromeOptions()
+    for flag in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage", f"--window-size={width},1000"):
+        options.add_argument(flag)
+    options.binary_location = shutil.which("chromium") or shutil.which("chromium-browser") or ""
+    options.set_capability("goog:loggingPrefs", {"browser": "ALL"})
+    driver = webdriver.Chrome(options=options, service=Service(shutil.which("chromedriver")))
+    try:
+        driver.get(Path(report_html).resolve().as_uri())
+        broken = driver.execute_script(
+            "return Array.from(document.images).filter(i => !(i.complete && i.naturalWidth > 0)).map(i => i.src)"
+        )
+        problems = [f"image did not load: {src}" for src in broken]
+        problems += [f"console: {entry['message']}" for entry in driver.get_log("browser") if entry["level"] == "SEVERE"]
+        if screenshot is not None:
+            height = driver.execute_script("return document.documentElement.scrollHeight")
+            driver.set_window_size(width, min(int(height) + 100, 16000))
+            driver.save_screenshot(str(screenshot))
+        return problems
+    finally:
+        driver.quit()
