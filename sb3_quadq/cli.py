@@ -5,6 +5,7 @@ import sys
 
 COMMANDS = {
     "train": ("sb3_quadq.zoo", "train with the RL Zoo (all rl-zoo3 flags; see train.py)"),
+    "compare": ("sb3_quadq.compare", "QuadQ against DDPG, TD3 and SAC: run the matrix, write the report"),
     "tune-rewards": ("sb3_quadq.tune_rewards", "tune the reward weights with Optuna (python -m sb3_quadq.tune_rewards)"),
 }
 

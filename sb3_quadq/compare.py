@@ -286,7 +286,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--backend", choices=["local", "ray"], default="local")
     parser.add_argument("--address", default=None, help="Ray cluster address (--backend ray; default: local Ray)")
     parser.add_argument("--conf-file", nargs="+", default=[], metavar="ALGO=PATH",
-                        help="zoo config of an algorithm instead of zoo_configs/ALGO.yml (QuadQ's ablations use quadq's)")  # fmt: skip
+                        help="zoo config instead of zoo_configs/ALGO.yml (QuadQ's ablations use quadq's)")  # fmt: skip
     parser.add_argument("--hyperparams", nargs="+", default=[], metavar="KEY:VALUE",
                         help="overrides for every run, as train.py -params (e.g. gamma:0.99)")  # fmt: skip
     parser.add_argument("--report-only", action="store_true", help="only re-render the report from the runs in OUT")
@@ -294,8 +294,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     unknown = [name for name in args.algos if name not in ENTRIES]
     if unknown:
         parser.error(f"--algos: unknown {unknown}; allowed: {list(ENTRIES)}")
-    for flag, value, low in (("--n-checkpoints", args.n_checkpoints, 1), ("--checkpoint-episodes", args.checkpoint_episodes, 1),
-                             ("--n-jobs", args.n_jobs, 1), ("--n-timesteps", args.n_timesteps, 1)):  # fmt: skip
+    bounds = (("--n-checkpoints", args.n_checkpoints, 1), ("--checkpoint-episodes", args.checkpoint_episodes, 1),
+              ("--n-jobs", args.n_jobs, 1), ("--n-timesteps", args.n_timesteps, 1))  # fmt: skip
+    for flag, value, low in bounds:
         if value is not None and value < low:
             parser.error(f"{flag} must be >= {low}, got {value}")
     if len(set(args.seeds)) != len(args.seeds):

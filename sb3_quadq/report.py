@@ -16,13 +16,13 @@ from __future__ import annotations
 
 import html
 import importlib.metadata
-import warnings
 import json
 import os
 import platform
 import shutil
 import subprocess
 import time
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -272,13 +272,14 @@ def plot_last_checkpoints(env: str, out: Path, runs: list[Run], path: Path) -> P
     n_cols = min(3, len(panels))
     n_rows = -(-len(panels) // n_cols)
     fig, axes = plt.subplots(n_rows, n_cols, figsize=(6.2 * n_cols, 4.4 * n_rows), squeeze=False, sharey=True)
-    for ax, (run, traces) in zip(axes.flat, panels, strict=False):
+    for i, (ax, (run, traces)) in enumerate(zip(axes.flat, panels, strict=False)):
         title = f"{ENTRIES[run.name].label}, seed {run.seed}, {int(traces['timesteps'].iloc[0]):,} steps"
         if env.startswith("LaneChange"):
             plots.plot_lane_change(traces, ax, title)
         else:
             plots.plot_ramp_merge(traces, ax, title, dt=0.1)
-            ax.get_legend().remove()
+            if i:  # the same test episodes in every panel: one legend says which colour is which
+                ax.get_legend().remove()
     for ax in list(axes.flat)[len(panels) :]:
         ax.set_visible(False)
     what = "lane-change trajectories" if env.startswith("LaneChange") else "ramp-merge acceleration profiles"
@@ -391,7 +392,7 @@ def render_markdown(sections: list, runs: pd.DataFrame, info: dict[str, Any]) ->
     parts += ["## Reproducing", "", "Commands (in order):", ""]
     parts += [f"    {inv['command']}" for inv in info["invocations"]] + [""]
     parts += ["Each run's train.py command is in its `runs/<algo>/<env>/seed<S>/run.json` and in the table below.", ""]
-    parts += [f"- Code: sb3-quadq commit `{info['git_commit']}`" if info["git_commit"] else "- Code: sb3-quadq (no git commit)"]
+    parts += [f"- Code: sb3-quadq commit `{info['git_commit'] or 'unknown (not a git checkout)'}`"]
     parts += [f"- Hardware: {info['hardware']}", "- Versions: " + ", ".join(f"{k} {v}" for k, v in info["versions"].items())]
     parts += [f"- Written: {info['written']}", "", "### Runs", ""]
     parts += [markdown_table(run_table(runs)), ""]

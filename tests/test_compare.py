@@ -1,0 +1,163 @@
+"""python -m sb3_quadq.compare: a tiny matrix end to end (local pool and Ray), rerun/retry, the report in Chromium."""
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+import yaml
+
+from sb3_quadq import compare, report
+from sb3_quadq.evaluation import read_state
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = ["--envs", "RampMerge-v0", "--seeds", "0", "1", "--n-checkpoints", "2", "--checkpoint-episodes", "3"]
+REPORT_FILES = ["report.html", "report.md", "results.csv", "provenance.json", "figures/RampMerge-v0_curves.png",
+                "figures/RampMerge-v0_fig6.png"]  # fmt: skip
+
+
+def records(out: Path) -> dict[str, dict]:
+    return {str(run): compare.read_run_file(run, out) for run in report.discover_runs(out)}
+
+
+def check_report(out: Path, algos: list[str], n_seeds: int = 2, n_checkpoints: int = 2) -> None:
+    for name in REPORT_FILES:
+        assert (out / name).is_file() and (out / name).stat().st_size > 0, name
+    results = pd.read_csv(out / "results.csv")
+    assert len(results) == len(algos) * n_seeds * n_checkpoints  # algorithm × env × seed × checkpoint
+    assert set(results["algo"]) == set(algos) and (results["episodes"] == 3).all()
+    assert not results.duplicated(["algo", "env", "seed", "checkpoint"]).any()
+    md, page = (out / "report.md").read_text(), (out / "report.html").read_text()
+    for name in algos:
+        label = compare.ENTRIES[name].label
+        assert f"| {label} | {n_seeds}/{n_seeds} |" in md
+        assert f"<td>{label}</td>" in page
+    assert "IQM return [95 % CI]" in md and "P(QuadQ > algo)" in md and "Versions: python" in md
+    assert "http://" not in page and "https://" not in page and "<script" not in page  # opens with no network
+    for run in report.discover_runs(out):  # each run folder is a normal train.py log folder
+        run_dir = run.run_dir(out)
+        assert (run_dir / "evaluations.npz").is_file() and (run_dir / "checkpoint_metrics.csv").is_file()
+        assert (run_dir / run.env / "config.yml").is_file()
+
+
+def test_commands_of_the_ablations(tmp_path):
+    settings = compare.Settings(500, 2, 3, {"quadq": str(ROOT / "zoo_configs" / "quadq.yml")}, ["gamma:0.99"])
+    mlp = compare.train_command(compare.Run("quadq-mlp", "RampMerge-v0", 3), tmp_path, settings)
+    assert mlp[mlp.index("--algo") + 1] == "quadq" and mlp[mlp.index("--seed") + 1] == "3"
+    assert mlp[mlp.index("-n") + 1] == "500" and mlp[mlp.index("--num-threads") + 1] == "1"
+    params = mlp[mlp.index("-params") + 1 :]
+    assert params == ["gamma:0.99", "policy_kwargs:dict(**dict(), action_net='mlp')"]
+    no_pretrain = compare.train_command(compare.Run("quadq-no-pretrain", "LaneChange-v0", 0), tmp_path, settings)
+    assert no_pretrain[no_pretrain.index("-params") + 1 :] == ["gamma:0.99", "pretrain_steps:0"]
+
+
+@pytest.mark.parametrize(
+    "flags, message",
+    [
+        (["--algos", "quadq", "ppo2"], "--algos: unknown ['ppo2']"),
+        (["--algos", "quadq", "--n-jobs", "0"], "--n-jobs must be >= 1"),
+        (["--algos", "quadq", "--conf-file", "td3=x.yml"], "--conf-file 'td3=x.yml': expected ALGO=PATH with ALGO among"),
+        (["--algos", "quadq", "--hyperparams", "gamma=0.9"], "--hyperparams: expected KEY:VALUE"),
+        (["--algos", "quadq", "--seeds", "0", "0"], "--seeds: repeated seeds"),
+    ],
+)
+def test_bad_flags_are_clear_errors(tmp_path, capsys, flags, message):
+    with pytest.raises(SystemExit) as error:
+        compare.main(["--out", str(tmp_path / "r"), *flags])
+    assert error.value.code == 2 and message in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()
+
+
+def child_of(log_folder: Path) -> int | None:
+    """PID of the train.py process writing into ``log_folder``."""
+    for proc in Path("/proc").iterdir():
+        if proc.name.isdigit():
+            try:
+                cmdline = (proc / "cmdline").read_bytes().split(b"\0")
+            except OSError:
+                continue
+            if b"sb3_quadq.zoo" in cmdline and str(log_folder).encode() in cmdline:
+                return int(proc.name)
+    return None
+
+
+def test_local_matrix_kill_rerun_and_report(tmp_path):
+    out = tmp_path / "report"
+    cmd = [sys.executable, "-m", "sb3_quadq.compare", "--algos", "quadq-mlp", "td3", *TINY, "--n-timesteps", "1500",
+           "--n-jobs", "2", "--out", str(out)]  # fmt: skip
+    victim = compare.Run("quadq-mlp", "RampMerge-v0", 1)
+    proc = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    # Kill the victim's train.py (kill -9) once it has its first checkpoint, before it ends.
+    deadline, killed = time.monotonic() + 300, False
+    while time.monotonic() < deadline and proc.poll() is None and not killed:
+        run_dir = victim.run_dir(out)
+        state = read_state(run_dir) if run_dir is not None else None
+        pid = child_of(victim.log_folder(out))
+        if state is not None and state["completed"] == 1 and pid is not None:
+            os.kill(pid, signal.SIGKILL)
+            killed = True
+        time.sleep(0.05)
+    output = proc.communicate(timeout=600)[0]
+    assert killed, output[-3000:]
+    assert proc.returncode == 1, output[-3000:]  # one run failed: the command says so, the others finished
+    assert "FAILED: quadq-mlp/RampMerge-v0/seed1" in output and "1 runs not finished" in output
+    first = records(out)
+    assert first[str(victim)]["status"] == "failed" and first[str(victim)]["returncode"] == -signal.SIGKILL
+    assert all(r["status"] == "done" for name, r in first.items() if name != str(victim))
+
+    # The same command again: the killed run resumes from its checkpoint, the finished ones are left alone.
+    result = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    assert "4 runs, 3 finished before, 1 to run" in result.stdout
+    second = records(out)
+    assert second[str(victim)]["status"] == "done" and second[str(victim)]["attempts"] == 2
+    assert "--resume" in second[str(victim)]["command"]
+    assert "Resuming" in (victim.log_folder(out) / compare.TRAIN_LOG).read_text()
+    for name, record in first.items():
+        if name != str(victim):
+            assert second[name] == record  # not rerun
+    config = yaml.load((victim.run_dir(out) / "RampMerge-v0" / "config.yml").read_text(), Loader=yaml.UnsafeLoader)
+    assert dict(config)["policy_kwargs"]["action_net"] == "mlp"  # the ablation really ran with the MLP action network
+    check_report(out, ["quadq-mlp", "td3"])
+    assert json.loads((out / "provenance.json").read_text())["invocations"][-1]["settings"]["n_timesteps"] == 1500
+
+    # --report-only re-renders from the runs; other settings on the same folder are refused, not mixed in.
+    (out / "report.md").unlink()
+    compare.main(["--report-only", "--out", str(out)])
+    assert (out / "report.md").is_file()
+    with pytest.raises(SystemExit, match="was run with"):
+        compare.main(["--algos", "td3", *TINY, "--n-timesteps", "700", "--out", str(out)])
+
+
+def test_ray_backend(tmp_path):
+    ray = pytest.importorskip("ray")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        out = tmp_path / "report"
+        compare.main(["--algos", "quadq-no-pretrain", "ddpg", *TINY, "--n-timesteps", "300", "--backend", "ray",
+                      "--out", str(out)])  # fmt: skip
+    finally:
+        ray.shutdown()
+    check_report(out, ["quadq-no-pretrain", "ddpg"])
+    assert all(r["status"] == "done" and r["attempts"] == 1 for r in records(out).values())
+    config = yaml.load((compare.Run("quadq-no-pretrain", "RampMerge-v0", 0).run_dir(out) / "RampMerge-v0" / "config.yml")
+                       .read_text(), Loader=yaml.UnsafeLoader)  # fmt: skip
+    assert dict(config)["pretrain_steps"] == 0
+
+
+@pytest.mark.skipif(not (shutil.which("chromium") and shutil.which("chromedriver")), reason="needs chromium, chromedriver")
+def test_report_renders_in_headless_chromium(tmp_path):
+    pytest.importorskip("selenium")
+    out = tmp_path / "report"
+    compare.main(["--algos", "quadq", "sac", *TINY, "--n-timesteps", "200", "--n-jobs", "2", "--out", str(out)])
+    screenshot = tmp_path / "report.png"
+    assert report.check_in_chromium(out / "report.html", screenshot) == []
+    assert screenshot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and screenshot.stat().st_size > 50_000
+    (out / "figures" / "RampMerge-v0_fig6.png").unlink()  # and the check does see a broken image
+    assert any("image did not load" in problem for problem in report.check_in_chromium(out / "report.html"))
