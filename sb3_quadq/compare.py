@@ -329,7 +329,8 @@ def main(argv: list[str] | None = None) -> None:
     if not args.report_only:
         settings = Settings(args.n_timesteps, args.n_checkpoints, args.checkpoint_episodes, args.conf_files,
                             args.hyperparams)  # fmt: skip
-        runs = [Run(name, env, seed) for env in args.envs for name in args.algos for seed in args.seeds]
+        # Seed-major order: a matrix stopped halfway has every algorithm on the first seeds.
+        runs = [Run(name, env, seed) for seed in args.seeds for env in args.envs for name in args.algos]
         for run in runs:  # a missing config entry is an error before anything runs
             config_entry(Path(settings.conf_files[run.entry.algo]), run.env)
         out.mkdir(parents=True, exist_ok=True)

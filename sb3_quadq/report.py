@@ -408,14 +408,14 @@ _STATISTICS_NOTE = (
 )
 
 
-def run_table(runs: pd.DataFrame) -> pd.DataFrame:
+def run_table(runs: pd.DataFrame, markdown: bool = True) -> pd.DataFrame:
     if runs.empty:
         return pd.DataFrame(columns=["algo", "env", "seed", "status"])
     table = runs[["algo", "env", "seed", "status", "checkpoints", "timesteps", "wall_seconds", "train_steps_per_s", "host",
                   "command"]].copy()  # fmt: skip
     table["wall_seconds"] = (table["wall_seconds"] / 60).map(lambda v: _number(v, 1))
     table["train_steps_per_s"] = table["train_steps_per_s"].map(lambda v: _number(v, 0))
-    table["command"] = table["command"].map(lambda c: f"`{c}`" if c else "")
+    table["command"] = table["command"].map(lambda c: f"`{c}`" if c and markdown else c)
     return table.rename(columns={"wall_seconds": "wall-clock [min]", "train_steps_per_s": "train steps/s"})
 
 
@@ -432,7 +432,7 @@ def render_html(sections: list, runs: pd.DataFrame, info: dict[str, Any]) -> str
              f"<li>Hardware: {html.escape(info['hardware'])}</li>",
              "<li>Versions: " + html.escape(", ".join(f"{k} {v}" for k, v in info["versions"].items())) + "</li>",
              f"<li>Written: {html.escape(info['written'])}</li>", "</ul>", "<h3>Runs</h3>",
-             run_table(runs).to_html(index=False, border=0, classes="runs")]  # fmt: skip
+             run_table(runs, markdown=False).to_html(index=False, border=0, classes="runs")]  # fmt: skip
     return _HTML.format(body="\n".join(body))
 
 
