@@ -92,23 +92,32 @@ def markdown_table(summary: pd.DataFrame) -> str:
     return header + "\n".join(lines) + "\n" + note
 
 
-def replace_block(path: Path, table: str) -> None:
+def block_markers(block: str = "results") -> tuple[str, str]:
+    """``<!-- results:begin -->`` / ``<!-- results:end -->``, or ``<!-- results:NAME:begin -->`` for another block."""
+    if block == "results":
+        return BEGIN, END
+    return f"<!-- results:{block}:begin -->", f"<!-- results:{block}:end -->"
+
+
+def replace_block(path: Path, table: str, block: str = "results") -> None:
+    begin, end = block_markers(block)
     text = path.read_text()
-    if BEGIN not in text or END not in text:
-        raise ValueError(f"{path} has no {BEGIN} ... {END} block to replace")
-    head, rest = text.split(BEGIN, 1)
-    _, tail = rest.split(END, 1)
-    path.write_text(f"{head}{BEGIN}\n{table}{END}{tail}")
+    if begin not in text or end not in text:
+        raise ValueError(f"{path} has no {begin} ... {end} block to replace")
+    head, rest = text.split(begin, 1)
+    _, tail = rest.split(end, 1)
+    path.write_text(f"{head}{begin}\n{table}{end}{tail}")
 
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("log_folders", nargs="+", help="train.py's -f folder(s)")
     parser.add_argument("--readme", type=Path, default=None, help="file whose results block is replaced by the table")
+    parser.add_argument("--block", default="results", help="name of the block: <!-- results:NAME:begin --> unless 'results'")
     args = parser.parse_args(argv)
     table = markdown_table(summarise(*args.log_folders))
     if args.readme is not None:
-        replace_block(args.readme, table)
+        replace_block(args.readme, table, args.block)
     print(table)
 
 

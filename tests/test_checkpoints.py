@@ -191,3 +191,8 @@ def test_results_table_replaces_the_readme_block(tmp_path):
     assert "old" not in text and text.endswith(f"{END}\nafter\n")
     row = next(line for line in text.splitlines() if line.startswith("| quadq |"))
     assert "| quadq.yml | RampMerge-v0 | 3 | 2/2 | 200 |" in row
+    # A named block is replaced alone.
+    readme.write_text(f"{BEGIN}\nkeep\n{END}\n<!-- results:old:begin -->\nstale\n<!-- results:old:end -->\n")
+    main([str(log_folder), "--readme", str(readme), "--block", "old"])
+    text = readme.read_text()
+    assert "keep" in text and "stale" not in text and "| quadq.yml | RampMerge-v0 | 3 | 2/2 | 200 |" in text
