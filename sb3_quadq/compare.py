@@ -161,6 +161,11 @@ def execute(run: Run, out: Path, settings: Settings) -> dict[str, Any]:
     """Train one run to the end (resuming it when it has a checkpoint); returns its ``run.json`` record."""
     folder = run.log_folder(out)
     previous = read_run_file(run, out)
+    if previous.get("status") == "running" and still_running(previous):
+        # An earlier invocation was killed but its train.py lives on: a second one would write into the same folder.
+        print(f"[compare] {run} is still being trained by pid {previous['pid']} (an earlier invocation); "
+              "wait for it or kill it, then rerun", flush=True)  # fmt: skip
+        return {**previous, "status": "failed", "returncode": None}
     run_dir = run.run_dir(out)
     resume = run_dir if run_dir is not None and read_state(run_dir) is not None else None
     if resume is None and folder.exists():
@@ -175,7 +180,9 @@ def execute(run: Run, out: Path, settings: Settings) -> dict[str, Any]:
     with open(folder / TRAIN_LOG, "a") as log:
         log.write(f"$ {shlex.join(command)}\n")
         log.flush()
-        returncode = subprocess.run(command, stdout=log, stderr=subprocess.STDOUT, env=env).returncode
+        process = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, env=env)
+        write_run_file(folder, {**record, "pid": process.pid, "log_folder": str(folder)})
+        returncode = process.wait()
     run_dir = run.run_dir(out)
     state = read_state(run_dir) if run_dir is not None else None
     complete = state is not None and state["completed"] == state["n_checkpoints"]
@@ -184,6 +191,18 @@ def execute(run: Run, out: Path, settings: Settings) -> dict[str, Any]:
                   run_dir=str(run_dir.relative_to(out)) if run_dir is not None else None)  # fmt: skip
     write_run_file(folder, record)
     return record
+
+
+def still_running(record: dict[str, Any]) -> bool:
+    """Whether the train.py of a ``run.json`` record is alive on this machine."""
+    pid = record.get("pid")
+    if pid is None or record.get("host") != os.uname().nodename:
+        return False
+    try:
+        cmdline = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+    except OSError:
+        return False
+    return "sb3_quadq.zoo" in cmdline and str(record.get("log_folder")) in cmdline
 
 
 def write_run_file(folder: Path, record: dict[str, Any]) -> None:

@@ -161,3 +161,21 @@ def test_report_renders_in_headless_chromium(tmp_path):
     assert screenshot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and screenshot.stat().st_size > 50_000
     (out / "figures" / "RampMerge-v0_fig6.png").unlink()  # and the check does see a broken image
     assert any("image did not load" in problem for problem in report.check_in_chromium(out / "report.html"))
+
+
+def test_a_run_still_alive_from_a_killed_invocation_is_not_started_twice(tmp_path):
+    run = compare.Run("td3", "RampMerge-v0", 0)
+    folder = run.log_folder(tmp_path)
+    folder.mkdir(parents=True)
+    sleeper = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)", "sb3_quadq.zoo", str(folder)])
+    try:
+        compare.write_run_file(folder, {"status": "running", "pid": sleeper.pid, "host": os.uname().nodename,
+                                        "log_folder": str(folder), "command": "x"})  # fmt: skip
+        settings = compare.Settings(100, 1, 1, {"td3": str(ROOT / "zoo_configs" / "td3.yml")}, [])
+        record = compare.execute(run, tmp_path, settings)
+        assert record["status"] == "failed" and compare.read_run_file(run, tmp_path)["pid"] == sleeper.pid
+        assert not (folder / compare.TRAIN_LOG).exists()
+    finally:
+        sleeper.kill()
+        sleeper.wait()
+    assert not compare.still_running(compare.read_run_file(run, tmp_path))
