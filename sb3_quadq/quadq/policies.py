@@ -320,11 +320,15 @@ class QuadraticQNetwork(BaseModel):
         bound = self.mu_preactivation_bound
         if bound is None:
             return heads["value"].new_zeros(())
+        # mean((x − clamp(x))²) = mean(relu(excess)²), in two ops per head: the step is dominated by op dispatch.
         if self.action_net == "mlp":
-            excess = [heads["mu"].abs() - bound]
-        else:
-            excess = [heads["a_max"].abs() - bound, -heads["beta_sen"] - bound, -heads["t_trs"] - bound]
-        return sum(F.relu(x).square().mean() for x in excess)
+            return F.mse_loss(heads["mu"], heads["mu"].clamp(-bound, bound))
+        a_max, beta_sen, t_trs = heads["a_max"], heads["beta_sen"], heads["t_trs"]
+        return (
+            F.mse_loss(a_max, a_max.clamp(-bound, bound))
+            + F.mse_loss(beta_sen, beta_sen.clamp(min=-bound))
+            + F.mse_loss(t_trs, t_trs.clamp(min=-bound))
+        )
 
     def state_value(self, obs: PyTorchObs) -> th.Tensor:
         """V(s) = max_a Q(s, a), shape (batch, 1); evaluates the V network alone."""
