@@ -197,13 +197,14 @@ def final_table(env: str, results: pd.DataFrame, runs: pd.DataFrame, finals: dic
             row["P(QuadQ > algo) [95 % CI]"] = "–"
         reached = steps_to_success(env_results[env_results["algo"] == algo]) if len(last) else pd.Series(dtype=float)
         row["steps to 90 % success"] = (
-            f"{reached.median():,.0f} ({reached.notna().sum()}/{len(reached)} seeds)" if reached.notna().any()
+            "–" if reached.empty
+            else f"{reached.median():,.0f} ({reached.notna().sum()}/{len(reached)} seeds)" if reached.notna().any()
             else f"not reached (0/{len(reached)} seeds)"
         )  # fmt: skip
         row["wall-clock per run [min]"] = _number(done["wall_seconds"].mean() / 60, 1)
         row["train steps/s"] = _number(done["train_steps_per_s"].mean(), 0)
         rows.append(row)
-    return pd.DataFrame(rows)
+    return pd.DataFrame(rows).fillna("–")  # an algorithm with no finished run has no final estimates yet
 
 
 def _interval(point: float, low: float, high: float, digits: int = 1) -> str:
