@@ -14,11 +14,13 @@ The comparison report of :mod:`sb3_quadq.compare`: ``report.html``, ``report.md`
 
 from __future__ import annotations
 
+import argparse
 import html
 import importlib.metadata
 import json
 import os
 import platform
+import shlex
 import shutil
 import subprocess
 import time
@@ -68,16 +70,31 @@ def discover_runs(out: Path) -> list[Run]:
     return sorted(runs, key=lambda r: (r.env, order.index(r.name), r.seed))
 
 
+def planned_runs(out: Path) -> list[Run]:
+    """The matrix of the last ``compare`` invocation on ``out`` (runs not started yet included)."""
+    history = out / "invocations.jsonl"
+    lines = [line for line in history.read_text().splitlines() if line.strip()] if history.is_file() else []
+    if not lines:
+        return []
+    parser = argparse.ArgumentParser(add_help=False)
+    for flag in ("--algos", "--envs", "--seeds"):
+        parser.add_argument(flag, nargs="+", default=[])
+    args, _ = parser.parse_known_args(shlex.split(json.loads(lines[-1])["command"]))
+    return [Run(name, env, int(seed)) for seed in args.seeds for env in args.envs for name in args.algos if name in ENTRIES]
+
+
 def collect(out: Path) -> tuple[pd.DataFrame, pd.DataFrame, dict[Run, pd.DataFrame]]:
     """``results.csv`` rows, one row per run (status, timing) and each run's last-checkpoint episodes."""
     rows, run_rows, finals = [], [], {}
-    for run in discover_runs(out):
+    order = list(ENTRIES)
+    runs = sorted(set(discover_runs(out)) | set(planned_runs(out)), key=lambda r: (r.env, order.index(r.name), r.seed))
+    for run in runs:
         record = read_run_file(run, out)
         run_dir = run.run_dir(out)
         state = read_state(run_dir) if run_dir is not None else None
         timing = _json(run_dir / "timing.json") if run_dir is not None else {}
         train_seconds = timing.get("train_seconds")
-        info = {"algo": run.name, "env": run.env, "seed": run.seed, "status": record.get("status", "unknown"),
+        info = {"algo": run.name, "env": run.env, "seed": run.seed, "status": record.get("status", "not started"),
                 "checkpoints": f"{state['completed']}/{state['n_checkpoints']}" if state else "0",
                 "timesteps": state["timesteps"] if state else 0, "wall_seconds": record.get("wall_seconds", np.nan),
                 "train_steps_per_s": state["timesteps"] / train_seconds if state and train_seconds else np.nan,
@@ -128,14 +145,26 @@ def final_estimates(scores: np.ndarray, seed: int = 0) -> dict[str, tuple[float,
     return {name: (points["x"][i], intervals["x"][0][i], intervals["x"][1][i]) for i, name in enumerate(("iqm", "mean"))}
 
 
+def mean_improvement_probability(scores_x: np.ndarray, scores_y: np.ndarray) -> float:
+    """
+    rliable's ``metrics.probability_of_improvement``, vectorised over tasks.
+
+    Per task, P(X > Y) is the Mann-Whitney U statistic over the runs divided by n_x · n_y (ties count ½), then the
+    mean over tasks. rliable computes it with one ``scipy.stats.mannwhitneyu`` call per task, which for 100 test
+    scenarios × 2000 bootstrap resamples × each baseline took tens of minutes; the values are the same
+    (tests/test_compare.py checks it).
+    """
+    diff = scores_x[:, None, :] - scores_y[None, :, :]  # (n_x, n_y, tasks)
+    return float(((diff > 0) + 0.5 * (diff == 0)).mean())
+
+
 def probability_of_improvement(x: np.ndarray, y: np.ndarray, seed: int = 0) -> tuple[float, float, float]:
     """P(X > Y) over the shared test scenarios, with its 95 % stratified-bootstrap CI."""
     from rliable import library as rly
-    from rliable import metrics
 
     n = min(x.shape[1], y.shape[1])
-    points, intervals = _interval_estimates(rly, {"pair": (x[:, :n], y[:, :n])}, metrics.probability_of_improvement,
-                                                   reps=REPS, random_state=np.random.RandomState(seed))  # fmt: skip
+    points, intervals = _interval_estimates(rly, {"pair": (x[:, :n], y[:, :n])}, mean_improvement_probability,
+                                            reps=REPS, random_state=np.random.RandomState(seed))  # fmt: skip
     low, high = np.ravel(intervals["pair"])
     return float(points["pair"]), float(low), float(high)
 
@@ -355,8 +384,10 @@ def write_report(out: str | Path) -> list[Path]:
     results.to_csv(out / "results.csv", index=False)
     written = [out / "results.csv"]
     sections = []
-    for env in sorted({run.env for run in all_runs}):
-        figures = [plot_curves(env, results, out / "figures" / f"{env}_curves.png")]
+    for env in sorted(set(runs["env"])) if len(runs) else []:
+        figures = []
+        if (results["env"] == env).any():
+            figures.append(plot_curves(env, results, out / "figures" / f"{env}_curves.png"))
         fig6 = plot_last_checkpoints(env, out, [r for r in all_runs if r in finals], out / "figures" / f"{env}_fig6.png")
         figures += [fig6] if fig6 is not None else []
         written += figures

@@ -9,6 +9,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 import yaml
@@ -179,3 +180,15 @@ def test_a_run_still_alive_from_a_killed_invocation_is_not_started_twice(tmp_pat
         sleeper.kill()
         sleeper.wait()
     assert not compare.still_running(compare.read_run_file(run, tmp_path))
+
+
+def test_vectorised_probability_of_improvement_is_rliables():
+    from rliable import metrics
+
+    rng = np.random.default_rng(0)
+    x, y = rng.normal(0, 1, (3, 40)), rng.normal(0.3, 1, (4, 40))
+    y[:, :5] = x[0, :5]  # ties
+    x[:, 5] = y[0, 5]
+    assert report.mean_improvement_probability(x, y) == pytest.approx(metrics.probability_of_improvement(x, y), abs=1e-12)
+    point, low, high = report.probability_of_improvement(x, y)
+    assert 0 <= low <= point <= high <= 1
