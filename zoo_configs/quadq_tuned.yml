@@ -1,6 +1,6 @@
 # Tuned QuadQ variants (use with --conf-file zoo_configs/quadq_tuned.yml).
 #
-# QuadQ on LaneChange-v0 with two changes from the paper's §5.2 configuration (the `LaneChange-v0` entry of
+# QuadQ on LaneChange-v0 with three changes from the paper's §5.2 configuration (the `LaneChange-v0` entry of
 # zoo_configs/quadq.yml, kept unchanged for reproducing the paper). Use it with
 #   python train.py --algo quadq --env LaneChange-v0 --conf-file zoo_configs/quadq_tuned.yml
 #
@@ -12,15 +12,16 @@
 #   QuadQ still ended in 0 % success at 12.5k-87.5k steps (seed 0): mu learned to damp all lateral motion
 #   (T_trs of the lateral channel 3-5 s). With 100000 transitions it reached 87 % at 50k steps (30 test
 #   episodes).
-# Everything else is the paper's. Measured (seed 0, one torch thread): 100 % success on 30 test episodes at 60k-120k
-# steps; on the 100 scenarios reset(seed=1_000_000 + i): 100 % (120k), 58 % (140k, a transient collapse with
-# overshoot and offroad), 99 % success, 0 % collisions, mean return -7.97 (160k). Seed 1: 100 % on 30 episodes from
-# 60k to 160k steps; on the 100 scenarios 100 % success, 0 % collisions, mean return -7.64 (120k) and -7.81 (160k).
-# The budget is the 160k steps checked; the paper's 800k are not checked with this config, and neither is the drop at 140k understood.
+# - learning_rate lin_5e-4 (the paper's 5e-4, decayed linearly to 0 over the run) instead of a constant 5e-4. With a
+#   constant rate the runs oscillate late: before the mu saturation guard, seed 0 fell from 100 % success (120k
+#   steps) to 73 % (147k) and back to 99 % (160k); with the guard it peaked at 100 % (93k-120k) and drifted to 97 %,
+#   97 %, 94 % at 133k-160k (the failures: timeouts, the change not settled in time).
+# Everything else is the paper's. The budget is 160k steps (the README's results table has what it reaches); the
+# paper's 800k are not checked with this config.
 LaneChange-v0:
   n_timesteps: 160000
   policy: 'QuadQPolicy'
-  learning_rate: !!float 5e-4
+  learning_rate: lin_5e-4
   buffer_size: 100000
   learning_starts: 100
   batch_size: 64
