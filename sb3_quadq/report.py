@@ -224,7 +224,8 @@ def final_table(env: str, results: pd.DataFrame, runs: pd.DataFrame, finals: dic
             row["P(QuadQ > algo) [95 % CI]"] = _interval(*probability_of_improvement(reference, scores), digits=2)
         else:
             row["P(QuadQ > algo) [95 % CI]"] = "–"
-        reached = steps_to_success(env_results[env_results["algo"] == algo]) if len(last) else pd.Series(dtype=float)
+        finished = env_results[(env_results["algo"] == algo) & env_results["seed"].isin(done["seed"])]
+        reached = steps_to_success(finished) if len(last) else pd.Series(dtype=float)
         row["steps to 90 % success"] = (
             "–" if reached.empty
             else f"{reached.median():,.0f} ({reached.notna().sum()}/{len(reached)} seeds)" if reached.notna().any()
