@@ -170,6 +170,12 @@ def test_a_run_still_alive_from_a_killed_invocation_is_not_started_twice(tmp_pat
     folder.mkdir(parents=True)
     sleeper = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)", "sb3_quadq.zoo", str(folder)])
     try:
+        record = {"status": "running", "pid": sleeper.pid, "host": os.uname().nodename, "log_folder": str(folder)}
+        deadline = time.monotonic() + 30
+        while not compare.still_running(record) and time.monotonic() < deadline:  # until its cmdline is readable
+            assert sleeper.poll() is None, "the stand-in train.py exited"
+            time.sleep(0.05)
+        assert compare.still_running(record)
         compare.write_run_file(folder, {"status": "running", "pid": sleeper.pid, "host": os.uname().nodename,
                                         "log_folder": str(folder), "command": "x"})  # fmt: skip
         settings = compare.Settings(100, 1, 1, {"td3": str(ROOT / "zoo_configs" / "td3.yml")}, [])
