@@ -66,8 +66,12 @@ def discover_runs(out: Path) -> list[Run]:
         name, env, seed = record.parts[-4], record.parts[-3], record.parts[-2]
         if name in ENTRIES:
             runs.append(Run(name, env, int(seed.removeprefix("seed"))))
-    order = list(ENTRIES)
-    return sorted(runs, key=lambda r: (r.env, order.index(r.name), r.seed))
+    return sorted(runs, key=run_order)
+
+
+def run_order(run: Run) -> tuple[str, int, int]:
+    """Env, then the order of :data:`ENTRIES`, then seed."""
+    return run.env, list(ENTRIES).index(run.name), run.seed
 
 
 def planned_runs(out: Path) -> list[Run]:
@@ -86,8 +90,7 @@ def planned_runs(out: Path) -> list[Run]:
 def collect(out: Path) -> tuple[pd.DataFrame, pd.DataFrame, dict[Run, pd.DataFrame]]:
     """``results.csv`` rows, one row per run (status, timing) and each run's last-checkpoint episodes."""
     rows, run_rows, finals = [], [], {}
-    order = list(ENTRIES)
-    runs = sorted(set(discover_runs(out)) | set(planned_runs(out)), key=lambda r: (r.env, order.index(r.name), r.seed))
+    runs = sorted(set(discover_runs(out)) | set(planned_runs(out)), key=run_order)
     for run in runs:
         record = read_run_file(run, out)
         run_dir = run.run_dir(out)
