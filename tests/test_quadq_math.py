@@ -163,11 +163,11 @@ def test_mu_bound_penalty_is_zero_inside_and_grows_outside():
     q_net = QuadQPolicy(env.observation_space, env.action_space, ConstantSchedule(1e-3)).q_net
     inside = {"value": th.zeros(4, 1), "a_max": th.full((4, 1), 4.9), "beta_sen": th.full((4, 1), -4.9),
               "t_trs": th.full((4, 1), 100.0)}  # fmt: skip
-    assert q_net.mu_bound_penalty(inside).item() == 0.0
+    assert q_net.mu_bound_penalty(inside) is None  # the paper's loss: no term, no graph
     outside = {**inside, "a_max": th.tensor([[-7.0], [0.0], [0.0], [6.0]]), "beta_sen": th.full((4, 1), -8.0)}
     assert q_net.mu_bound_penalty(outside).item() == pytest.approx((4 + 1) / 4 + 9)
     q_net.mu_preactivation_bound = None
-    assert q_net.mu_bound_penalty(outside).item() == 0.0
+    assert q_net.mu_bound_penalty(outside) is None
 
 
 @pytest.mark.parametrize("bound", [5.0, None])

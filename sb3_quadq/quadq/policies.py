@@ -298,7 +298,7 @@ class QuadraticQNetwork(BaseModel):
         :param obs: Observations
         :param actions: Actions in the normalised box, shape (batch, n_actions)
         :param freeze_mu: Detach μ, so that only M and V receive gradients (paper's pre-training)
-        :return: dict with ``q``, ``value``, ``mu`` and ``l`` (the factor of M)
+        :return: dict with ``q``, ``value``, ``mu``, ``l`` (the factor of M) and the raw ``heads``
         """
         heads = self.heads(obs)
         mu = self.mu_from_heads(obs, heads)
@@ -307,11 +307,12 @@ class QuadraticQNetwork(BaseModel):
         l_mat = self.l_matrix(heads["m"])
         value = heads["value"]
         q = self.advantage(l_mat, mu, actions.flatten(1)) + value  # eq. 3
-        return {"q": q, "value": value, "mu": mu, "l": l_mat, "mu_bound_penalty": self.mu_bound_penalty(heads)}
+        return {"q": q, "value": value, "mu": mu, "l": l_mat, "heads": heads}
 
-    def mu_bound_penalty(self, heads: dict[str, th.Tensor]) -> th.Tensor:
+    def mu_bound_penalty(self, heads: dict[str, th.Tensor]) -> th.Tensor | None:
         """
-        Σ mean(relu(excess)²) over the μ heads, the excess beyond ``mu_preactivation_bound`` on each saturating side.
+        Σ mean((x − clamp(x))²) over the μ heads, the excess beyond ``mu_preactivation_bound`` on each saturating side;
+        ``None`` when every head is inside the bound (or the bound is disabled), so the TD loss is then the paper's.
 
         Far out on the flat side of sigmoid / softplus / tanh the gradient vanishes, and Adam's normalised steps keep
         pushing a head that the TD loss nudges consistently (e.g. toward a_max → 0, a zero action that then never
@@ -319,16 +320,16 @@ class QuadraticQNetwork(BaseModel):
         """
         bound = self.mu_preactivation_bound
         if bound is None:
-            return heads["value"].new_zeros(())
-        # mean((x − clamp(x))²) = mean(relu(excess)²), in two ops per head: the step is dominated by op dispatch.
-        if self.action_net == "mlp":
-            return F.mse_loss(heads["mu"], heads["mu"].clamp(-bound, bound))
-        a_max, beta_sen, t_trs = heads["a_max"], heads["beta_sen"], heads["t_trs"]
-        return (
-            F.mse_loss(a_max, a_max.clamp(-bound, bound))
-            + F.mse_loss(beta_sen, beta_sen.clamp(min=-bound))
-            + F.mse_loss(t_trs, t_trs.clamp(min=-bound))
-        )
+            return None
+        # Heads inside the bound would add exact zeros: skip their graph (a fifth of a gradient step otherwise).
+        checks = [("mu", True)] if self.action_net == "mlp" else [("a_max", True), ("beta_sen", False), ("t_trs", False)]
+        penalties = []
+        for name, two_sided in checks:
+            x = heads[name]
+            low, high = th.aminmax(x.detach()) if two_sided else (x.detach().min(), None)
+            if low.item() < -bound or (high is not None and high.item() > bound):
+                penalties.append(F.mse_loss(x, x.clamp(-bound, bound) if two_sided else x.clamp(min=-bound)))
+        return sum(penalties) if penalties else None
 
     def state_value(self, obs: PyTorchObs) -> th.Tensor:
         """V(s) = max_a Q(s, a), shape (batch, 1); evaluates the V network alone."""

@@ -220,8 +220,9 @@ class QuadQ(OffPolicyAlgorithm):
             pretraining = self.pretraining
             out = self.q_net(replay_data.observations, replay_data.actions, freeze_mu=pretraining)
             loss = self._loss_fn(out["q"], target)
-            if not pretraining:
-                loss = loss + out["mu_bound_penalty"]
+            penalty = None if pretraining else self.q_net.mu_bound_penalty(out["heads"])
+            if penalty is not None:
+                loss = loss + penalty
             loss_value = loss.item()
             if not math.isfinite(loss_value):
                 self._raise_non_finite(loss_value, out, target)
@@ -237,9 +238,9 @@ class QuadQ(OffPolicyAlgorithm):
                 polyak_update(self.q_net.parameters(), self.q_net_target.parameters(), self.tau)
 
         if losses:
-            self._record_train_stats(np.mean(losses), out, pretraining)
+            self._record_train_stats(np.mean(losses), out, penalty, pretraining)
 
-    def _record_train_stats(self, loss: float, out: dict[str, th.Tensor], pretraining: bool) -> None:
+    def _record_train_stats(self, loss: float, out: dict, penalty: th.Tensor | None, pretraining: bool) -> None:
         with th.no_grad():
             l_mat = out["l"]
             # Mean eigenvalue of M = trace(M) / n = −½ ‖L‖²_F / n.
@@ -251,7 +252,7 @@ class QuadQ(OffPolicyAlgorithm):
         self.logger.record("train/value_mean", out["value"].mean().item())
         self.logger.record("train/m_eigenvalue_mean", m_eig_mean.item())
         self.logger.record("train/mu_saturated_fraction", mu_saturated.item())
-        self.logger.record("train/mu_bound_penalty", out["mu_bound_penalty"].item())
+        self.logger.record("train/mu_bound_penalty", 0.0 if penalty is None else penalty.item())
         self.logger.record("train/pretraining", int(pretraining))
 
     def _raise_non_finite(self, loss_value: float, out: dict[str, th.Tensor], target: th.Tensor) -> None:
