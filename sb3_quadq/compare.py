@@ -173,7 +173,8 @@ def execute(run: Run, out: Path, settings: Settings) -> dict[str, Any]:
     folder.mkdir(parents=True, exist_ok=True)
     command = train_command(run, out, settings, resume)
     record = {"run": str(run), "status": "running", "command": shlex.join(command), "settings": settings.as_dict(),
-              "attempts": previous.get("attempts", 0) + 1, "host": os.uname().nodename, "started": time.time()}  # fmt: skip
+              "attempts": previous.get("attempts", 0) + 1, "host": os.uname().nodename, "commit": code_commit(),
+              "started": time.time()}  # fmt: skip
     write_run_file(folder, record)
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "SDL_VIDEODRIVER": "dummy", "MPLBACKEND": "Agg"}
     start = time.monotonic()
@@ -191,6 +192,17 @@ def execute(run: Run, out: Path, settings: Settings) -> dict[str, Any]:
                   run_dir=str(run_dir.relative_to(out)) if run_dir is not None else None)  # fmt: skip
     write_run_file(folder, record)
     return record
+
+
+def code_commit() -> str | None:
+    """The git commit of this sb3-quadq checkout (marked when it has uncommitted changes); ``None`` outside git."""
+    root = Path(__file__).resolve().parents[1]
+    if not (root / ".git").exists() or shutil.which("git") is None:
+        return None
+    commit = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip()
+    dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"], capture_output=True,
+                           text=True).stdout.strip()  # fmt: skip
+    return (commit + (" (with uncommitted changes)" if dirty else "")) or None
 
 
 def still_running(record: dict[str, Any]) -> bool:

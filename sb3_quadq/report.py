@@ -22,7 +22,6 @@ import os
 import platform
 import shlex
 import shutil
-import subprocess
 import time
 import warnings
 from pathlib import Path
@@ -37,7 +36,7 @@ import numpy as np
 import pandas as pd
 
 from sb3_quadq import plots
-from sb3_quadq.compare import ENTRIES, RUN_FILE, Run, read_run_file
+from sb3_quadq.compare import ENTRIES, RUN_FILE, Run, code_commit, read_run_file
 from sb3_quadq.evaluation import METRICS_FILE, TRACES_FILE, read_state
 
 REPS = 2000  # bootstrap resamples
@@ -99,9 +98,11 @@ def collect(out: Path) -> tuple[pd.DataFrame, pd.DataFrame, dict[Run, pd.DataFra
         train_seconds = timing.get("train_seconds")
         info = {"algo": run.name, "env": run.env, "seed": run.seed, "status": record.get("status", "not started"),
                 "checkpoints": f"{state['completed']}/{state['n_checkpoints']}" if state else "0",
-                "timesteps": state["timesteps"] if state else 0, "wall_seconds": record.get("wall_seconds", np.nan),
+                "timesteps": state["timesteps"] if state else 0,
+                # train.py's own clock sums every attempt up to its last checkpoint; run.json's misses killed attempts
+                "wall_seconds": timing.get("wall_seconds", record.get("wall_seconds", np.nan)),
                 "train_steps_per_s": state["timesteps"] / train_seconds if state and train_seconds else np.nan,
-                "eval_share": timing.get("eval_share", np.nan), "host": record.get("host"),
+                "eval_share": timing.get("eval_share", np.nan), "host": record.get("host"), "commit": record.get("commit"),
                 "command": record.get("command", "")}  # fmt: skip
         run_rows.append(info)
         if state is None or not (run_dir / METRICS_FILE).is_file():
@@ -343,7 +344,7 @@ def provenance(out: Path) -> dict[str, Any]:
         if (out / "invocations.jsonl").is_file() else []  # fmt: skip
     return {
         "versions": {"python": platform.python_version(), **versions},
-        "git_commit": _git_commit(),
+        "git_commit": code_commit(),
         "hardware": hardware(),
         "invocations": invocations,
         "written": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
@@ -363,16 +364,6 @@ def hardware() -> str:
         memory = f", {total_kb / 2**20:.0f} GiB RAM"
     cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     return f"{platform.system()} {platform.release()}, {cpu}, {cores} cores available{memory}; no GPU used (CPU runs)"
-
-
-def _git_commit() -> str | None:
-    root = Path(__file__).resolve().parents[1]
-    if not (root / ".git").exists() or shutil.which("git") is None:
-        return None
-    commit = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip()
-    dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"], capture_output=True,
-                           text=True).stdout.strip()  # fmt: skip
-    return (commit + (" (with uncommitted changes)" if dirty else "")) or None
 
 
 # -- the report ------------------------------------------------------------------------------------------------------
@@ -419,6 +410,15 @@ def settings_lines(info: dict[str, Any], runs: pd.DataFrame) -> list[str]:
     return lines
 
 
+def code_lines(info: dict[str, Any], runs: pd.DataFrame) -> list[str]:
+    """Which sb3-quadq commits trained the runs (from their ``run.json``) and which one wrote the report."""
+    started = runs[runs["status"] != "not started"] if len(runs) else runs
+    commits = started["commit"].fillna("not recorded").value_counts() if len(started) else pd.Series(dtype=int)
+    used = "; ".join(f"`{commit}` ({count} runs)" for commit, count in commits.items()) or "–"
+    return [f"Code that trained the runs: sb3-quadq {used}",
+            f"Report written by sb3-quadq `{info['git_commit'] or 'unknown (not a git checkout)'}`"]  # fmt: skip
+
+
 def render_markdown(sections: list, runs: pd.DataFrame, info: dict[str, Any]) -> str:
     parts = ["# QuadQ against DDPG, TD3 and SAC", "", *[f"- {line}" for line in settings_lines(info, runs)], "",
              _STATISTICS_NOTE, ""]  # fmt: skip
@@ -428,7 +428,7 @@ def render_markdown(sections: list, runs: pd.DataFrame, info: dict[str, Any]) ->
     parts += ["## Reproducing", "", "Commands (in order):", ""]
     parts += [f"    {inv['command']}" for inv in info["invocations"]] + [""]
     parts += ["Each run's train.py command is in its `runs/<algo>/<env>/seed<S>/run.json` and in the table below.", ""]
-    parts += [f"- Code: sb3-quadq commit `{info['git_commit'] or 'unknown (not a git checkout)'}`"]
+    parts += [f"- {line}" for line in code_lines(info, runs)]
     parts += [f"- Hardware: {info['hardware']}", "- Versions: " + ", ".join(f"{k} {v}" for k, v in info["versions"].items())]
     parts += [f"- Written: {info['written']}", "", "### Runs", ""]
     parts += [markdown_table(run_table(runs)), ""]
@@ -464,7 +464,7 @@ def render_html(sections: list, runs: pd.DataFrame, info: dict[str, Any]) -> str
         body += [f"<figure><img src='{path.as_posix()}' alt='{html.escape(env)} {path.stem}'></figure>" for path in figures]
     body += ["<h2>Reproducing</h2>", "<p>Commands (in order):</p>"]
     body += [f"<pre>{html.escape(inv['command'])}</pre>" for inv in info["invocations"]]
-    body += ["<ul>", f"<li>Code: sb3-quadq commit <code>{html.escape(str(info['git_commit']))}</code></li>",
+    body += ["<ul>", *[f"<li>{_inline_code(html.escape(line))}</li>" for line in code_lines(info, runs)],
              f"<li>Hardware: {html.escape(info['hardware'])}</li>",
              "<li>Versions: " + html.escape(", ".join(f"{k} {v}" for k, v in info["versions"].items())) + "</li>",
              f"<li>Written: {html.escape(info['written'])}</li>", "</ul>", "<h3>Runs</h3>",

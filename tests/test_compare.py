@@ -127,6 +127,13 @@ def test_local_matrix_kill_rerun_and_report(tmp_path):
     assert dict(config)["policy_kwargs"]["action_net"] == "mlp"  # the ablation really ran with the MLP action network
     check_report(out, ["quadq-mlp", "td3"])
     assert json.loads((out / "provenance.json").read_text())["invocations"][-1]["settings"]["n_timesteps"] == 1500
+    # Wall-clock is train.py's clock, summed over attempts up to each one's last checkpoint (run.json misses kills).
+    results = pd.read_csv(out / "results.csv")
+    victim_wall = results[(results["algo"] == "quadq-mlp") & (results["seed"] == 1)]["wall_seconds"]
+    timing = json.loads((victim.run_dir(out) / "timing.json").read_text())
+    assert victim_wall.tolist() == pytest.approx([timing["wall_seconds"]] * 2)
+    assert second[str(victim)]["commit"] == compare.code_commit()
+    assert f"Code that trained the runs: sb3-quadq `{compare.code_commit()}` (4 runs)" in (out / "report.md").read_text()
 
     # --report-only re-renders from the runs; other settings on the same folder are refused, not mixed in.
     (out / "report.md").unlink()
