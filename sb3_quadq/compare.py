@@ -14,6 +14,8 @@ Ablations of QuadQ are entries of ``--algos``: ``quadq-mlp`` (the plain MLP acti
 
 Rerunning the same command skips finished runs and retries the others: an interrupted run resumes from its last
 checkpoint (``train.py --resume``), a run with no checkpoint starts over. One failing run does not stop the others.
+Ctrl-C stops the running trainings (each runs in its own session, so they resume from their last checkpoint) and
+starts no queued run; the command then exits with 130.
 ``--report-only`` re-renders the report (:mod:`sb3_quadq.report`) from the runs in ``OUT``.
 
 Runs go to a local pool of ``--n-jobs`` processes (one torch thread each), or with ``--backend ray`` to a Ray cluster
@@ -31,6 +33,7 @@ import shlex
 import shutil
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -39,6 +42,7 @@ from typing import Any
 import yaml
 
 from sb3_quadq.evaluation import read_state
+from sb3_quadq.processes import stop, training_preexec
 
 RUN_FILE = "run.json"
 TRAIN_LOG = "train.log"
@@ -157,6 +161,25 @@ def is_finished(run: Run, out: Path, settings: Settings) -> bool:
     return True
 
 
+class _Trainings:
+    """The train.py processes this invocation has running, so that a Ctrl-C can stop them all."""
+
+    def __init__(self) -> None:
+        self.lock = threading.Lock()
+        self.processes: set[subprocess.Popen] = set()
+        self.stopping = False
+
+    def stop_all(self) -> None:
+        with self.lock:
+            self.stopping = True
+            processes = list(self.processes)
+        for process in processes:
+            stop(process)
+
+
+_TRAININGS = _Trainings()
+
+
 def execute(run: Run, out: Path, settings: Settings) -> dict[str, Any]:
     """Train one run to the end (resuming it when it has a checkpoint); returns its ``run.json`` record."""
     folder = run.log_folder(out)
@@ -181,9 +204,22 @@ def execute(run: Run, out: Path, settings: Settings) -> dict[str, Any]:
     with open(folder / TRAIN_LOG, "a") as log:
         log.write(f"$ {shlex.join(command)}\n")
         log.flush()
-        process = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, env=env)
+        with _TRAININGS.lock:  # a Ctrl-C stops either this training or, if it came first, its start
+            if _TRAININGS.stopping:
+                record.update(status="failed", returncode=None, finished=time.time())
+                write_run_file(folder, record)
+                return record
+            process = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, env=env, preexec_fn=training_preexec)
+            _TRAININGS.processes.add(process)
         write_run_file(folder, {**record, "pid": process.pid, "log_folder": str(folder)})
-        returncode = process.wait()
+        try:
+            returncode = process.wait()
+        except KeyboardInterrupt:  # a Ray task cancelled by its driver's Ctrl-C
+            stop(process)
+            returncode = process.returncode
+        finally:
+            with _TRAININGS.lock:
+                _TRAININGS.processes.discard(process)
     run_dir = run.run_dir(out)
     state = read_state(run_dir) if run_dir is not None else None
     complete = state is not None and state["completed"] == state["n_checkpoints"]
@@ -261,9 +297,10 @@ class Progress:
 
 
 def run_local(runs: list[Run], out: Path, settings: Settings, n_jobs: int, progress: Progress) -> None:
-    with concurrent.futures.ThreadPoolExecutor(max_workers=n_jobs) as pool:  # each worker waits on one train.py
-        futures = {pool.submit(execute, run, out, settings): run for run in runs}
-        pending = set(futures)
+    pool = concurrent.futures.ThreadPoolExecutor(max_workers=n_jobs)  # each worker waits on one train.py
+    futures = {pool.submit(execute, run, out, settings): run for run in runs}
+    pending = set(futures)
+    try:
         while pending:
             progress.running = min(n_jobs, len(pending))
             done, pending = concurrent.futures.wait(pending, timeout=PROGRESS_INTERVAL, return_when="FIRST_COMPLETED")
@@ -272,6 +309,13 @@ def run_local(runs: list[Run], out: Path, settings: Settings, n_jobs: int, progr
                 progress.running = min(n_jobs, len(pending))
                 progress.finished(run, future.result(), run.log_folder(out))
             progress.show()
+    except KeyboardInterrupt:
+        # Queued runs must not start: the pool would otherwise run every one of them before exiting.
+        pool.shutdown(wait=False, cancel_futures=True)
+        _TRAININGS.stop_all()
+        raise
+    finally:
+        pool.shutdown(wait=True)
 
 
 def run_ray(runs: list[Run], out: Path, settings: Settings, address: str | None, progress: Progress) -> None:
@@ -284,6 +328,18 @@ def run_ray(runs: list[Run], out: Path, settings: Settings, address: str | None,
     progress.n_workers = max(int(ray.cluster_resources().get("CPU", 1)), 1)
     remote = ray.remote(num_cpus=1, max_retries=0)(execute)
     refs = {remote.remote(run, out.resolve(), settings): run for run in runs}
+    try:
+        _wait_ray(refs, out, progress)
+    except KeyboardInterrupt:
+        for ref in refs:  # running tasks get a KeyboardInterrupt and stop their train.py; queued ones never start
+            ray.cancel(ref)
+        ray.wait(list(refs), num_returns=len(refs), timeout=30)
+        raise
+
+
+def _wait_ray(refs: dict, out: Path, progress: Progress) -> None:
+    import ray
+
     while refs:
         progress.running = min(progress.n_workers, len(refs))
         done, _ = ray.wait(list(refs), num_returns=1, timeout=PROGRESS_INTERVAL)
@@ -375,10 +431,16 @@ def main(argv: list[str] | None = None) -> None:
         history = out / "invocations.jsonl"
         with open(history, "a") as f:
             f.write(json.dumps(invocation) + "\n")
-        if args.backend == "local":
-            run_local(todo, out, settings, args.n_jobs, progress)
-        else:
-            run_ray(todo, out, settings, args.address, progress)
+        try:
+            if args.backend == "local":
+                run_local(todo, out, settings, args.n_jobs, progress)
+            else:
+                run_ray(todo, out, settings, args.address, progress)
+        except KeyboardInterrupt:
+            print("[compare] interrupted: running trainings stopped (they resume from their last checkpoint), queued "
+                  "runs not started; rerun the same command to go on, or --report-only for a report of what is done",
+                  flush=True)  # fmt: skip
+            raise SystemExit(130) from None
     written = report.write_report(out)
     print(f"[compare] report: {', '.join(str(path) for path in written)}", flush=True)
     failed = [r for r in report.discover_runs(out) if read_run_file(r, out).get("status") != "done"]

@@ -35,10 +35,8 @@ trial with ``--scalarize``) and ``trials/<N>/`` (each trial's run folder, config
 import argparse
 import json
 import math
-import os
 import random
 import shutil
-import signal
 import subprocess
 import sys
 import time
@@ -55,6 +53,7 @@ from gymnasium.envs.registration import load_env_creator
 from optuna.trial import FrozenTrial, TrialState
 
 from sb3_quadq.envs import ENV_IDS
+from sb3_quadq.processes import stop, training_preexec
 
 #: The objectives: user-attribute key, label, unit, scale of the scalarised objective (``None``: the time limit).
 OBJECTIVES = (
@@ -256,30 +255,6 @@ def last_error_line(log_path: Path) -> str:
     return lines[-1] if lines else "(empty log)"
 
 
-def _training_preexec() -> None:
-    """In the training process: its own session (a Ctrl-C reaches only the tuner, which stops it), and on Linux
-    SIGTERM when the tuner dies (kill -9), so that no orphan training goes on."""
-    os.setsid()
-    if sys.platform.startswith("linux"):
-        import ctypes
-
-        ctypes.CDLL(None).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-
-
-def stop(process: subprocess.Popen) -> None:
-    """Stop a training and its children (it runs in its own session)."""
-    if process.poll() is not None:
-        return
-    try:
-        os.killpg(process.pid, signal.SIGTERM)
-        process.wait(timeout=15)
-    except ProcessLookupError:
-        return
-    except subprocess.TimeoutExpired:
-        os.killpg(process.pid, signal.SIGKILL)
-        process.wait()
-
-
 class TrialRunner:
     """Runs trials: samples the weights, trains in a subprocess, reads the checkpoints, returns the objectives.
 
@@ -337,7 +312,7 @@ class TrialRunner:
         log_path = trial_dir / "train.log"
         with open(log_path, "w") as log:
             process = subprocess.Popen(self.command(conf_file, log_folder), cwd=trial_dir, stdout=log,
-                                       stderr=subprocess.STDOUT, preexec_fn=_training_preexec)  # fmt: skip
+                                       stderr=subprocess.STDOUT, preexec_fn=training_preexec)  # fmt: skip
             try:
                 reported = 0
                 while process.poll() is None:

@@ -143,6 +143,52 @@ def test_local_matrix_kill_rerun_and_report(tmp_path):
         compare.main(["--algos", "td3", *TINY, "--n-timesteps", "700", "--out", str(out)])
 
 
+def wait_for_training(log_folder: Path, proc: subprocess.Popen, timeout: float = 120) -> int:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        assert proc.poll() is None, proc.communicate()[0][-3000:]
+        pid = child_of(log_folder)
+        if pid is not None:
+            return pid
+        time.sleep(0.05)
+    raise AssertionError(f"no train.py in {log_folder} after {timeout} s")
+
+
+def pid_alive(pid: int, timeout: float) -> bool:
+    """Whether ``pid`` (not our child) still runs after up to ``timeout`` s."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            state = (Path("/proc") / str(pid) / "stat").read_text().rsplit(")", 1)[1].split()[0]
+        except OSError:
+            return False
+        if state == "Z":  # exited, not yet reaped
+            return False
+        time.sleep(0.1)
+    return True
+
+
+def test_ctrl_c_stops_the_trainings_and_starts_no_queued_run_and_kill_9_leaves_no_orphan(tmp_path):
+    out = tmp_path / "report"
+    cmd = [sys.executable, "-m", "sb3_quadq.compare", "--algos", "quadq-mlp", "td3", *TINY, "--n-timesteps", "100000",
+           "--n-jobs", "1", "--out", str(out)]  # fmt: skip
+    first = compare.Run("quadq-mlp", "RampMerge-v0", 0)
+    proc = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    pid = wait_for_training(first.log_folder(out), proc)
+    proc.send_signal(signal.SIGINT)  # a terminal's Ctrl-C: the trainings run in their own sessions, so only here
+    output = proc.communicate(timeout=60)[0]
+    assert proc.returncode == 130 and "[compare] interrupted" in output, output[-3000:]
+    assert not pid_alive(pid, timeout=5)
+    assert compare.read_run_file(first, out)["status"] == "failed"  # retried by the next invocation
+    assert sorted(str(run) for run in report.discover_runs(out)) == [str(first)]  # nothing queued was started
+
+    proc = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    pid = wait_for_training(first.log_folder(out), proc)
+    proc.kill()  # kill -9: no chance to stop anything, yet the training must not go on as an orphan
+    proc.communicate(timeout=60)
+    assert not pid_alive(pid, timeout=30)
+
+
 def test_ray_backend(tmp_path):
     ray = pytest.importorskip("ray")
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
