@@ -413,8 +413,9 @@ def settings_lines(info: dict[str, Any], runs: pd.DataFrame) -> list[str]:
 def code_lines(info: dict[str, Any], runs: pd.DataFrame) -> list[str]:
     """Which sb3-quadq commits trained the runs (from their ``run.json``) and which one wrote the report."""
     started = runs[runs["status"] != "not started"] if len(runs) else runs
-    commits = started["commit"].fillna("not recorded").value_counts() if len(started) else pd.Series(dtype=int)
-    used = "; ".join(f"`{commit}` ({count} runs)" for commit, count in commits.items()) or "–"
+    commits = started["commit"].fillna("").value_counts() if len(started) else pd.Series(dtype=int)
+    used = "; ".join(f"`{commit}` ({count} runs)" if commit else f"not recorded in run.json ({count} runs)"
+                     for commit, count in commits.items()) or "–"  # fmt: skip
     return [f"Code that trained the runs: sb3-quadq {used}",
             f"Report written by sb3-quadq `{info['git_commit'] or 'unknown (not a git checkout)'}`"]  # fmt: skip
 
