@@ -316,6 +316,7 @@ def run_local(runs: list[Run], out: Path, settings: Settings, n_jobs: int, progr
         raise
     finally:
         pool.shutdown(wait=True)
+        _TRAININGS.stopping = False  # every worker is done: a later invocation in this process starts its runs
 
 
 def run_ray(runs: list[Run], out: Path, settings: Settings, address: str | None, progress: Progress) -> None:

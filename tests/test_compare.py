@@ -189,6 +189,18 @@ def test_ctrl_c_stops_the_trainings_and_starts_no_queued_run_and_kill_9_leaves_n
     assert not pid_alive(pid, timeout=30)
 
 
+def test_after_a_ctrl_c_the_next_invocation_in_the_same_process_starts_its_runs(tmp_path):
+    run = compare.Run("td3", "RampMerge-v0", 0)
+    settings = compare.Settings(100, 1, 1, {"td3": str(ROOT / "zoo_configs" / "td3.yml")}, [])
+    compare._TRAININGS.stop_all()  # as a Ctrl-C does
+    try:
+        record = compare.execute(run, tmp_path, settings)
+        assert record["status"] == "failed" and "pid" not in compare.read_run_file(run, tmp_path)  # not started
+    finally:
+        compare.run_local([], tmp_path, settings, 1, compare.Progress(0, 0, 1))  # the interrupted invocation ends
+    assert not compare._TRAININGS.stopping
+
+
 def test_ray_backend(tmp_path):
     ray = pytest.importorskip("ray")
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
