@@ -16,7 +16,8 @@ class Key:
     """Schema of one config key.
 
     :param kind: ``"int"``, ``"float"``, ``"bool"``, ``"choice"``, ``"interval"`` (``[min, max]``, min ≤ max),
-        ``"pair"`` (two numbers), ``"dict"`` (nested schema in ``keys``) or ``"bool_or_none"``
+        ``"pair"`` (two numbers), ``"dict"`` (nested schema in ``keys``), ``"bool_or_none"`` or ``"float_or_none"``
+        (a number in range, or ``None`` for "off")
     :param low: smallest allowed value (numbers and interval ends)
     :param high: largest allowed value
     :param choices: allowed values of a ``"choice"``
@@ -39,6 +40,8 @@ class Key:
         if self.kind == "pair":
             return "a pair of numbers [x, y]"
         bounds = f"in [{self.low}, {self.high}]"
+        if self.kind == "float_or_none":
+            return f"a number {bounds} or None"
         if self.kind == "interval":
             return f"[min, max] with min <= max, both {bounds}"
         return f"{'an integer' if self.kind == 'int' else 'a number'} {bounds}"
@@ -69,6 +72,9 @@ def _check_value(name: str, key: Key, value: Any) -> None:  # noqa: C901  (one b
             fail()
     elif key.kind == "float":
         if not in_range(value):
+            fail()
+    elif key.kind == "float_or_none":
+        if value is not None and not in_range(value):
             fail()
     elif key.kind in ("interval", "pair"):
         if not (isinstance(value, (list, tuple)) and len(value) == 2 and all(_is_number(v) for v in value)):

@@ -24,6 +24,8 @@ from highway_env.vehicle.objects import Landmark, RoadObject
 
 # highway-env counts a vehicle on a lane when its centre is within half a lane width plus this margin.
 ON_LANE_MARGIN = 1.0
+# [m] a lane continues another when its start is this close to the other's end
+CONNECTION_TOLERANCE = 0.1
 
 
 @dataclass
@@ -60,8 +62,8 @@ class LaneLine:
 class FastRoad(Road):
     """A :class:`highway_env.road.road.Road` with a per-frame sorted vehicle cache per lane line.
 
-    Neighbour queries on lanes that are not straight (e.g. the converging part of an on-ramp) fall back to
-    highway-env's own search.
+    Neighbour queries on lanes that are not straight (e.g. the converging part of an on-ramp) scan the vehicles
+    as highway-env does, on that lane and the lanes that continue it geometrically (:meth:`connected_lanes`).
 
     :param network: the road network
     :param np_random: the env's random generator (the only source of randomness)
@@ -78,6 +80,7 @@ class FastRoad(Road):
         self._cache: list[tuple[list[float], list[RoadObject]]] = []
         # Set by the env while the ego announces a move into a lane: (ego, target lane index). Traffic reads it to yield.
         self.ego_intent: tuple[Vehicle, LaneIndex] | None = None
+        self._connected: dict[LaneIndex, list[tuple[AbstractLane, float]]] = {}
 
     def _group_lanes(self) -> None:
         for index, lane in self.network.lanes_dict().items():
@@ -134,7 +137,7 @@ class FastRoad(Road):
             return None, None
         line_id = self.line_of.get(tuple(lane_index))
         if line_id is None:
-            return super().neighbour_vehicles(vehicle, lane_index)
+            return self._neighbours_on_curved_lane(vehicle, tuple(lane_index))
         if self._cache_frame != self.frame:
             self._build_cache()
         s_sorted, objects = self._cache[line_id]
@@ -153,6 +156,53 @@ class FastRoad(Road):
                 rear = objects[j]
                 break
             j -= 1
+        return front, rear
+
+    def connected_lanes(self, lane_index: LaneIndex) -> list[tuple[AbstractLane, float]]:
+        """The lane and the lanes that continue it end to start, with their offsets along it [m].
+
+        highway-env's connected-lane search pairs lanes by id (lane 0 of the next edge), so from an on-ramp that
+        converges into the rightmost lane it continues on the leftmost one; here a lane continues another only
+        where its start is the other's end.
+
+        :param lane_index: a lane
+        :return: ``(lane, offset)`` pairs, the lane itself first
+        """
+        if lane_index not in self._connected:
+            lane = self.network.get_lane(lane_index)
+            start, end = lane.position(0.0, 0.0), lane.position(lane.length, 0.0)
+            found = [(lane, 0.0)]
+            for index, other in self.network.lanes_dict().items():
+                if index == lane_index:
+                    continue
+                if np.linalg.norm(other.position(0.0, 0.0) - end) < CONNECTION_TOLERANCE:
+                    found.append((other, lane.length))
+                elif np.linalg.norm(other.position(other.length, 0.0) - start) < CONNECTION_TOLERANCE:
+                    found.append((other, -other.length))
+            self._connected[lane_index] = found
+        return self._connected[lane_index]
+
+    def _neighbours_on_curved_lane(
+        self, vehicle: Vehicle, lane_index: LaneIndex
+    ) -> tuple[RoadObject | None, RoadObject | None]:
+        """highway-env's search (projection on the lane and the lanes connected to it) with geometric connections."""
+        lanes = self.connected_lanes(lane_index)
+        s = lanes[0][0].local_coordinates(vehicle.position)[0]
+        front = rear = None
+        s_front, s_rear = np.inf, -np.inf
+        for other in self.vehicles + self.objects:
+            if other is vehicle or isinstance(other, Landmark):
+                continue
+            for lane, offset in lanes:
+                s_other, lat = lane.local_coordinates(other.position)
+                if not lane.on_lane(other.position, s_other, lat, margin=ON_LANE_MARGIN):
+                    continue
+                s_other += offset
+                if s <= s_other < s_front:
+                    s_front, front = s_other, other
+                if s_rear < s_other < s:
+                    s_rear, rear = s_other, other
+                break
         return front, rear
 
     def vehicles_on_line(self, lane_index: LaneIndex) -> tuple[list[float], list[RoadObject]]:
