@@ -11,11 +11,13 @@ compared on identical traffic (a paired comparison). Everything is written to th
 - ``evaluations.npz``: the RL Zoo's format (``timesteps``, ``results``, ``ep_lengths``, plus ``successes``), read by
   ``rl_zoo3``'s ``all_plots`` / ``plot_from_file``;
 - ``checkpoint_metrics.csv``: one row per checkpoint × episode: return, length, success, collision, termination
-  reason and the driving metrics of ``sb3_quadq.envs.METRIC_KEYS``;
+  reason, ``commanded`` (the env's end-of-episode ``info["commanded"]``: whether its decision module asked for the
+  manoeuvre; empty for envs without it) and the driving metrics of ``sb3_quadq.envs.METRIC_KEYS``;
 - ``checkpoint_traces.csv``: the per-step ego trace of the first ``n_trace_episodes`` episodes (paper Fig. 6);
 - ``progress_from_<steps>.csv``: the training log (``train/loss`` ...), for the paper's Fig. 4;
 - ``timing.json``: wall-clock of training and evaluation and the evaluation's share;
-- TensorBoard scalars ``checkpoint/*`` of the per-checkpoint means.
+- TensorBoard scalars ``checkpoint/*`` of the per-checkpoint means, including ``checkpoint/success_rate_commanded``
+  (success over the commanded episodes only: a lane change without a command is a success for the zero action).
 """
 
 import csv
@@ -36,7 +38,7 @@ from stable_baselines3.common.logger import CSVOutputFormat
 from sb3_quadq.envs.metrics import METRIC_KEYS
 
 EPISODE_COLUMNS = ("checkpoint", "timesteps", "episode", "seed", "return", "length", "is_success", "crashed",
-                   "termination_reason", *METRIC_KEYS)  # fmt: skip
+                   "termination_reason", "commanded", *METRIC_KEYS)  # fmt: skip
 TRACE_KEYS = ("ego_x", "ego_lateral", "ego_speed", "ego_long_acc", "ego_yaw_rate", "command")
 TRACE_COLUMNS = ("checkpoint", "timesteps", "episode", "step", "action", *TRACE_KEYS)
 METRICS_FILE = "checkpoint_metrics.csv"
@@ -57,6 +59,20 @@ def _as_float(value: Any) -> float:
         return float(value)
     except (TypeError, ValueError):
         return math.nan
+
+
+def commanded_success(success: Sequence[float], commanded: Sequence[float]) -> tuple[float, int]:
+    """
+    Success rate over the commanded episodes, and their number.
+
+    :param success: per episode, 1.0 / 0.0 (``is_success``)
+    :param commanded: per episode, 1.0 / 0.0, NaN where unknown (runs from before the column, envs without it)
+    :return: the rate (NaN when no episode is known to be commanded) and the number of commanded episodes
+    """
+    success, commanded = np.asarray(success, dtype=float), np.asarray(commanded, dtype=float)
+    mask = commanded > 0.5  # NaN compares False: unknown episodes are not counted
+    n = int(mask.sum())
+    return (float(np.nanmean(success[mask])) if n and not np.isnan(success[mask]).all() else math.nan), n
 
 
 def run_test_episodes(
@@ -120,6 +136,7 @@ def run_test_episodes(
                     "is_success": _as_float(info.get("is_success")),
                     "crashed": _as_float(info.get("crashed")),
                     "termination_reason": info.get("termination_reason", "terminated" if terminated else "truncated"),
+                    "commanded": _as_float(info.get("commanded")),
                     **{key: _as_float(info.get(key)) for key in METRIC_KEYS},
                 }
                 slots[i] = None
@@ -303,12 +320,16 @@ class CheckpointEvalCallback(BaseCallback):
         returns = np.array([r["return"] for r in rows])
         success = np.array([r["is_success"] for r in rows], dtype=float)
         crashed = np.array([r["crashed"] for r in rows], dtype=float)
+        rate_commanded, n_commanded = commanded_success(success, [r["commanded"] for r in rows])
         self.logger.record("checkpoint/index", index)
         self.logger.record("checkpoint/mean_return", float(returns.mean()))
         self.logger.record("checkpoint/std_return", float(returns.std()))
         if not np.isnan(success).all():
             self.logger.record("checkpoint/success_rate", float(np.nanmean(success)))
             self.logger.record("checkpoint/collision_rate", float(np.nanmean(crashed)))
+        if n_commanded:
+            self.logger.record("checkpoint/success_rate_commanded", rate_commanded)
+            self.logger.record("checkpoint/commanded_episodes", n_commanded)
         for key in METRIC_KEYS:
             values = np.array([r[key] for r in rows], dtype=float)
             finite = values[np.isfinite(values)]
@@ -320,6 +341,9 @@ class CheckpointEvalCallback(BaseCallback):
         if self.verbose >= 1:
             rate = ""
             if not np.isnan(success).all():
-                rate = f", success {np.nanmean(success):.0%}, collisions {np.nanmean(crashed):.0%}"
+                rate = f", success {np.nanmean(success):.0%}"
+                if n_commanded and n_commanded < len(rows):  # some episodes were lane keeping only
+                    rate += f" ({rate_commanded:.0%} of {n_commanded} commanded)"
+                rate += f", collisions {np.nanmean(crashed):.0%}"
             print(f"Checkpoint {index}/{self.n_checkpoints} at {self.num_timesteps} steps: "
                   f"return {returns.mean():.2f} ± {returns.std():.2f}{rate}")  # fmt: skip

@@ -1,7 +1,9 @@
 """
 The comparison report of :mod:`sb3_quadq.compare`: ``report.html``, ``report.md``, ``results.csv``, ``figures/*.png``.
 
-- ``results.csv``: one row per algorithm × env × seed × checkpoint (means over the checkpoint's test episodes).
+- ``results.csv``: one row per algorithm × env × seed × checkpoint (means over the checkpoint's test episodes), with
+  ``success_rate_commanded`` over the episodes in which the env's decision module issued its command and their
+  number ``commanded_episodes`` (NaN for runs from before the ``commanded`` column).
 - Per env: learning curves (mean test return per checkpoint, 95 % stratified-bootstrap CI over seeds) and success
   rate curves; the paper's Fig. 6 panels at each algorithm's last checkpoint (first seed); the final-performance
   table.
@@ -37,7 +39,7 @@ import pandas as pd
 
 from sb3_quadq import plots
 from sb3_quadq.compare import ENTRIES, RUN_FILE, Run, code_commit, read_run_file
-from sb3_quadq.evaluation import METRICS_FILE, TRACES_FILE, read_state
+from sb3_quadq.evaluation import METRICS_FILE, TRACES_FILE, commanded_success, read_state
 
 REPS = 2000  # bootstrap resamples
 SUCCESS_THRESHOLD = 0.9  # "env steps to first reach 90 % success"
@@ -53,6 +55,9 @@ METRIC_COLUMNS = {  # results.csv column: (checkpoint_metrics.csv column, aggreg
     "mean_abs_lat_acc": ("mean_abs_lat_acc", "mean"),
     "completion_time": ("completion_time", "mean"),  # NaN for episodes that did not succeed
 }
+# results.csv columns from the episodes' ``commanded`` flag (lane change: episodes without a command are lane keeping,
+# a success for the zero action), so the report can show success over the commanded episodes next to the overall one.
+COMMANDED_COLUMNS = ("success_rate_commanded", "commanded_episodes")
 
 
 # -- data ------------------------------------------------------------------------------------------------------------
@@ -113,11 +118,20 @@ def collect(out: Path) -> tuple[pd.DataFrame, pd.DataFrame, dict[Run, pd.DataFra
             row = {"algo": run.name, "env": run.env, "seed": run.seed, "checkpoint": checkpoint, "timesteps": timesteps,
                    "episodes": len(episodes)}  # fmt: skip
             row.update({name: episodes[column].agg(how) for name, (column, how) in METRIC_COLUMNS.items()})
+            row.update(zip(COMMANDED_COLUMNS, _commanded(episodes), strict=True))
             row.update(wall_seconds=info["wall_seconds"], train_steps_per_s=info["train_steps_per_s"])
             rows.append(row)
         if info["status"] == "done":
             finals[run] = metrics[metrics["checkpoint"] == state["completed"]].sort_values("episode")
     return pd.DataFrame(rows), pd.DataFrame(run_rows), finals
+
+
+def _commanded(episodes: pd.DataFrame) -> tuple[float, float]:
+    """Success rate over the commanded episodes and their number; NaN, NaN where the runs predate the column."""
+    if "commanded" not in episodes or episodes["commanded"].isna().all():
+        return np.nan, np.nan
+    rate, count = commanded_success(episodes["is_success"], episodes["commanded"])
+    return rate, float(count)
 
 
 def _json(path: Path) -> dict[str, Any]:
@@ -218,6 +232,7 @@ def final_table(env: str, results: pd.DataFrame, runs: pd.DataFrame, finals: dic
             row["IQM return [95 % CI]"] = _interval(*estimates["iqm"])
             row["mean return [95 % CI]"] = _interval(*estimates["mean"])
         row["success"] = _percent(last["success_rate"].mean())
+        row["success (commanded)"] = _commanded_cell(last)
         row["collisions"] = _percent(last["collision_rate"].mean())
         row["RMS jerk [m/s³]"] = _number(last["rms_jerk"].mean(), 2)
         row["mean abs. long. / lat. acc. [m/s²]"] = (
@@ -239,6 +254,17 @@ def final_table(env: str, results: pd.DataFrame, runs: pd.DataFrame, finals: dic
         row["train steps/s"] = _number(done["train_steps_per_s"].mean(), 0)
         rows.append(row)
     return pd.DataFrame(rows).fillna("–")  # an algorithm with no finished run has no final estimates yet
+
+
+def _commanded_cell(last: pd.DataFrame) -> str:
+    """Success over the commanded last-checkpoint episodes of all seeds pooled, ``"98 % (465/500)"``; '–' if unknown."""
+    known = last[last["commanded_episodes"].notna()] if "commanded_episodes" in last else last.iloc[:0]
+    if known.empty:
+        return "–"
+    count = known["commanded_episodes"].sum()
+    successes = (known["success_rate_commanded"].fillna(0.0) * known["commanded_episodes"]).sum()
+    rate = "–" if count == 0 else f"{100 * successes / count:.0f} %"
+    return f"{rate} ({count:.0f}/{known['episodes'].sum():.0f})"
 
 
 def _interval(point: float, low: float, high: float, digits: int = 1) -> str:
@@ -375,7 +401,8 @@ def write_report(out: str | Path) -> list[Path]:
     results, runs, finals = collect(out)
     all_runs = discover_runs(out)
     if results.empty:
-        results = pd.DataFrame(columns=["algo", "env", "seed", "checkpoint", "timesteps", "episodes", *METRIC_COLUMNS])
+        results = pd.DataFrame(columns=["algo", "env", "seed", "checkpoint", "timesteps", "episodes", *METRIC_COLUMNS,
+                                        *COMMANDED_COLUMNS])  # fmt: skip
     results.to_csv(out / "results.csv", index=False)
     written = [out / "results.csv"]
     sections = []
@@ -440,7 +467,9 @@ _STATISTICS_NOTE = (
     "Final performance is the last checkpoint's test episodes. IQM / mean of the test return with 95 % stratified-"
     "bootstrap CIs (rliable; runs = seeds, tasks = the shared test scenarios); P(QuadQ > algo) is rliable's "
     "probability of improvement over the same scenarios. Success, collisions, RMS jerk, accelerations and completion "
-    "time (successful episodes) are means over seeds of the last checkpoint; steps to 90 % success is the median over "
+    "time (successful episodes) are means over seeds of the last checkpoint; success (commanded) counts only the "
+    "episodes in which the decision module issued its command (all seeds pooled; commanded / all episodes in brackets), "
+    "since a lane change without a command is a success for a do-nothing policy; steps to 90 % success is the median over "
     "the seeds that reached it. Learning-curve bands are 95 % bootstrap CIs over seeds."
 )
 

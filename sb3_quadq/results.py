@@ -3,7 +3,9 @@ Summarise train.py runs into a Markdown table: ``python -m sb3_quadq.results LOG
 
 One row per run folder (``LOG_FOLDER/<algo>/<env>_<n>``) with a completed checkpoint evaluation: its config file and
 ``-params`` overrides, success and collision rate and mean test return at the last checkpoint (and the first, to show
-the rise), wall-clock and training env steps per second (evaluation time excluded). With ``--readme`` the table
+the rise), the success rate over the last checkpoint's commanded episodes with their number (the lane change's
+episodes without a command are successes for a do-nothing policy; '–' for runs from before the ``commanded``
+column), wall-clock and training env steps per second (evaluation time excluded). With ``--readme`` the table
 replaces the block between ``<!-- results:begin -->`` and ``<!-- results:end -->`` in that file, so the README's
 numbers come from the runs.
 """
@@ -16,7 +18,7 @@ from pathlib import Path
 import pandas as pd
 import yaml
 
-from sb3_quadq.evaluation import METRICS_FILE, read_state
+from sb3_quadq.evaluation import METRICS_FILE, commanded_success, read_state
 
 BEGIN, END = "<!-- results:begin -->", "<!-- results:end -->"
 
@@ -46,6 +48,8 @@ def summarise_run(run_dir: Path) -> dict | None:
     args = run_args(run_dir)
     timing = json.loads((run_dir / "timing.json").read_text()) if (run_dir / "timing.json").is_file() else {}
     train_seconds = timing.get("train_seconds", float("nan"))
+    known = "commanded" in last and last["commanded"].notna().any()  # runs from before the column have none
+    success_commanded, n_commanded = commanded_success(last["is_success"], last["commanded"]) if known else (float("nan"), 0)
     return {
         "algo": args.get("algo", run_dir.parent.name),
         "env": args.get("env", run_dir.name.rsplit("_", 1)[0]),
@@ -55,6 +59,8 @@ def summarise_run(run_dir: Path) -> dict | None:
         "checkpoints": f"{state['completed']}/{state['n_checkpoints']}",
         "steps": state["timesteps"],
         "success_last": 100 * last["is_success"].mean(),
+        "success_commanded_last": 100 * success_commanded,
+        "commanded_last": n_commanded if known else float("nan"),
         "collision_last": 100 * last["crashed"].mean(),
         "return_first": first["return"].mean(),
         "return_last": last["return"].mean(),
@@ -74,22 +80,30 @@ def summarise(*log_folders: str | Path) -> pd.DataFrame:
 def markdown_table(summary: pd.DataFrame) -> str:
     if summary.empty:
         return "_No completed runs._\n"
-    header = ("| algo | config | env | seed | checkpoints | steps | success (last) | collisions (last) "
-              "| test return first → last | wall-clock | eval share | train steps/s |\n"
-              "|---|---|---|---|---|---|---|---|---|---|---|---|\n")  # fmt: skip
+    header = ("| algo | config | env | seed | checkpoints | steps | success (last) | success commanded (last) "
+              "| collisions (last) | test return first → last | wall-clock | eval share | train steps/s |\n"
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|\n")  # fmt: skip
     lines = [
         f"| {r.algo} | {r.config} | {r.env} | {r.seed} | {r.checkpoints} | {r.steps} | {r.success_last:.0f} % "
-        f"| {r.collision_last:.0f} % "
+        f"| {commanded_cell(r.success_commanded_last, r.commanded_last)} | {r.collision_last:.0f} % "
         f"| {r.return_first:.1f} → {r.return_last:.1f} | {r.wall_minutes:.1f} min | {r.eval_share:.0f} % "
         f"| {r.train_steps_per_s:.0f} |"
         for r in summary.sort_values(["env", "algo", "config", "seed"]).itertuples()
     ]
     episodes = int(summary["episodes"].iloc[0])
     note = (
-        f"\nLast checkpoint tested on {episodes} fixed episodes per run; machine: {platform.machine()}, "
+        f"\nLast checkpoint tested on {episodes} fixed episodes per run; success commanded: over the episodes in which "
+        f"the decision module issued its command (their number in brackets); machine: {platform.machine()}, "
         f"{platform.python_implementation()} {platform.python_version()}. Written by `python -m sb3_quadq.results`.\n"
     )
     return header + "\n".join(lines) + "\n" + note
+
+
+def commanded_cell(rate: float, count: float) -> str:
+    """``"99 % (93)"``: success [%] over the commanded episodes and their number; '–' when unknown (older runs)."""
+    if pd.isna(count):
+        return "–"
+    return f"{rate:.0f} % ({int(count)})" if count else "– (0)"
 
 
 def block_markers(block: str = "results") -> tuple[str, str]:

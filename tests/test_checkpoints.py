@@ -196,3 +196,54 @@ def test_results_table_replaces_the_readme_block(tmp_path):
     main([str(log_folder), "--readme", str(readme), "--block", "old"])
     text = readme.read_text()
     assert "keep" in text and "stale" not in text and "| quadq.yml | RampMerge-v0 | 3 | 2/2 | 200 |" in text
+
+
+class ZeroModel:
+    """The do-nothing policy, in the interface ``run_test_episodes`` uses."""
+
+    def get_vec_normalize_env(self):
+        return None
+
+    def predict(self, obs, deterministic=True):
+        return np.zeros((len(obs["observation"]), 1), dtype=np.float32), None
+
+
+def test_evaluation_rows_say_whether_the_episode_was_commanded(tmp_path):
+    # Scenario 12 of the evaluation seeds gets no lane-change command (the zero action then succeeds), scenario 0 does.
+    seeds = [1_000_012, 1_000_000]
+    rows, _ = run_test_episodes(ZeroModel(), lambda: gym.make("LaneChange-v0"), seeds, n_envs=2)
+    assert [r["commanded"] for r in rows] == [0.0, 1.0]
+    assert [r["is_success"] for r in rows] == [1.0, 0.0]
+    from sb3_quadq.evaluation import EPISODE_COLUMNS, commanded_success
+
+    assert "commanded" in EPISODE_COLUMNS
+    assert commanded_success([r["is_success"] for r in rows], [r["commanded"] for r in rows]) == (0.0, 1)
+    assert np.isnan(commanded_success([1.0, 0.0], [np.nan, np.nan])[0])  # unknown (older runs, other envs)
+    rows, _ = run_test_episodes(ZeroModel(), lambda: gym.make("RampMerge-v0"), [7], n_envs=1)
+    assert rows[0]["commanded"] == 1.0  # the merge is always asked for
+
+
+def fake_run(log_folder: Path, env_id: str, seed: int, success: list[float], commanded: list[float] | None) -> Path:
+    """A train.py run folder with one completed checkpoint; ``commanded=None``: written before that column existed."""
+    folder = log_folder / "quadq" / f"{env_id}_{seed + 1}"
+    (folder / "checkpoints").mkdir(parents=True)
+    (folder / "checkpoints" / "state.json").write_text(json.dumps({"completed": 1, "n_checkpoints": 1, "timesteps": 100}))
+    frame = pd.DataFrame({"checkpoint": 1, "timesteps": 100, "episode": range(len(success)), "return": -1.0,
+                          "is_success": success, "crashed": 0.0})  # fmt: skip
+    if commanded is not None:
+        frame["commanded"] = commanded
+    frame.to_csv(folder / "checkpoint_metrics.csv", index=False)
+    return folder
+
+
+def test_results_table_shows_success_over_commanded_episodes(tmp_path):
+    from sb3_quadq.results import markdown_table, summarise
+
+    fake_run(tmp_path, "LaneChange-v0", 0, [1.0, 1.0, 0.0, 1.0], [0.0, 1.0, 1.0, 1.0])
+    fake_run(tmp_path, "LaneChange-v0", 1, [1.0, 1.0], None)  # an old run folder
+    table = markdown_table(summarise(tmp_path))
+    assert "| success (last) | success commanded (last) | collisions (last) |" in table
+    lines = [line for line in table.splitlines() if line.startswith("| quadq |")]
+    assert len(lines) == 2
+    assert sum("| 75 % | 67 % (3) | 0 % |" in line for line in lines) == 1
+    assert sum("| 100 % | – | 0 % |" in line for line in lines) == 1  # the old run: unknown, not 100 %

@@ -40,6 +40,8 @@ def check_report(out: Path, algos: list[str], n_seeds: int = 2, n_checkpoints: i
         assert f"| {label} | {n_seeds}/{n_seeds} |" in md
         assert f"<td>{label}</td>" in page
     assert "IQM return [95 % CI]" in md and "P(QuadQ > algo)" in md and "Versions: python" in md
+    assert "| success | success (commanded) |" in md
+    assert {"success_rate_commanded", "commanded_episodes"} <= set(results.columns)
     assert "http://" not in page and "https://" not in page and "<script" not in page  # opens with no network
     for run in report.discover_runs(out):  # each run folder is a normal train.py log folder
         run_dir = run.run_dir(out)
@@ -263,3 +265,37 @@ def test_vectorised_probability_of_improvement_is_rliables():
     assert report.mean_improvement_probability(x, y) == pytest.approx(metrics.probability_of_improvement(x, y), abs=1e-12)
     point, low, high = report.probability_of_improvement(x, y)
     assert 0 <= low <= point <= high <= 1
+
+
+def fake_compare_run(out: Path, name: str, env: str, seed: int, success: list[float], commanded: list[float] | None):
+    """A finished compare run with one checkpoint; ``commanded=None``: written before that column existed."""
+    run = compare.Run(name, env, seed)
+    run_dir = run.log_folder(out) / run.entry.algo / f"{env}_1"
+    (run_dir / "checkpoints").mkdir(parents=True)
+    compare.write_run_file(run.log_folder(out), {"status": "done", "command": "x"})
+    (run_dir / "checkpoints" / "state.json").write_text(json.dumps({"completed": 1, "n_checkpoints": 1, "timesteps": 100}))
+    frame = pd.DataFrame({"checkpoint": 1, "timesteps": 100, "episode": range(len(success)), "return": np.arange(len(success)),
+                          "is_success": success, "crashed": 0.0})  # fmt: skip
+    for column in ("rms_jerk", "mean_abs_long_acc", "mean_abs_lat_acc", "completion_time"):
+        frame[column] = 1.0
+    if commanded is not None:
+        frame["commanded"] = commanded
+    frame.to_csv(run_dir / "checkpoint_metrics.csv", index=False)
+
+
+def test_report_shows_success_over_commanded_episodes(tmp_path):
+    # QuadQ: 2 seeds; of 8 episodes 6 commanded, 4 of those succeed (the 2 lane-keeping ones succeed as well).
+    fake_compare_run(tmp_path, "quadq", "LaneChange-v0", 0, [1.0, 1.0, 0.0, 1.0], [0.0, 1.0, 1.0, 1.0])
+    fake_compare_run(tmp_path, "quadq", "LaneChange-v0", 1, [1.0, 1.0, 0.0, 1.0], [1.0, 0.0, 1.0, 1.0])
+    fake_compare_run(tmp_path, "td3", "LaneChange-v0", 0, [1.0, 1.0, 1.0, 1.0], None)  # a run from before the column
+    report.write_report(tmp_path)
+    md = (tmp_path / "report.md").read_text()
+    assert "| success | success (commanded) | collisions |" in md
+    rows = {line.split(" | ")[0].lstrip("| "): line for line in md.splitlines() if line.startswith("| ")}
+    assert "| 75 % | 67 % (6/8) | 0 % |" in rows[compare.ENTRIES["quadq"].label]
+    assert "| 100 % | – | 0 % |" in rows[compare.ENTRIES["td3"].label]
+    results = pd.read_csv(tmp_path / "results.csv")
+    quadq = results[results["algo"] == "quadq"].sort_values("seed")
+    assert quadq["success_rate_commanded"].tolist() == pytest.approx([2 / 3, 2 / 3])
+    assert quadq["commanded_episodes"].tolist() == [3, 3]
+    assert results[results["algo"] == "td3"]["commanded_episodes"].isna().all()

@@ -99,7 +99,8 @@ def test_info_contract(env_id):
         assert isinstance(last[key], float)
     assert last["is_success"] and last["termination_reason"] == "success"
     assert last["completion_time"] > 0 and last["min_gap"] > 0 and last["peak_yaw_rate"] >= 0
-    assert "is_success" not in infos[-2]
+    assert last["commanded"] is True  # a completed lane change was commanded; the merge always is
+    assert "is_success" not in infos[-2] and "commanded" not in infos[-2]
 
 
 def test_lane_change_reward_is_table1():
@@ -159,6 +160,18 @@ def test_scripted_controller_solves_task(env_id):
         infos, _ = run_episode(env, lambda obs: pd_action(env_id, obs), seed)
         results.append(infos[-1]["is_success"])
     assert np.mean(results) >= 0.8, results
+
+
+def test_commanded_flag_separates_lane_keeping_episodes():
+    """Evaluation scenario 12 gets no command (no side is feasible in time): the zero action succeeds by keeping its lane."""
+    env = gym.make("LaneChange-v0")
+    zero = lambda obs: np.zeros(1, dtype=np.float32)  # noqa: E731
+    infos, _ = run_episode(env, zero, seed=1_000_012)
+    assert infos[-1]["commanded"] is False and infos[-1]["is_success"]
+    assert {info["command"] for info in infos} == {0.0}
+    infos, _ = run_episode(env, zero, seed=1_000_000)
+    assert infos[-1]["commanded"] is True and not infos[-1]["is_success"]
+    assert infos[-1]["termination_reason"] == "timeout"
 
 
 def test_command_goes_left_and_right():

@@ -3,7 +3,9 @@
 Per step, ``info`` holds ``reward_terms`` (``safety``, ``comfort``, ``efficiency``, ``terminal``; they sum to the
 reward) and flat floats for plotting (``ego_x``, ``ego_lateral``, ``ego_speed``, ``ego_long_acc``,
 ``ego_yaw_rate``, ``command``). On the step an episode ends it also holds ``is_success``, ``crashed``,
-``termination_reason`` and the metrics of :data:`sb3_quadq.envs.metrics.METRIC_KEYS`.
+``termination_reason``, ``commanded`` (whether the task's decision module asked for the manoeuvre in this episode;
+evaluation reports success over those episodes separately) and the metrics of
+:data:`sb3_quadq.envs.metrics.METRIC_KEYS`.
 """
 
 from __future__ import annotations
@@ -25,7 +27,8 @@ class DrivingTaskEnv(AbstractEnv):
 
     Subclasses define ``FEATURES``, ``CONTROL_ERROR_CHANNELS``, ``TASK_SCHEMA``, ``JERK_AXIS`` and the hooks
     ``_make_action_type``, ``_reset``, ``_update_task``, ``_reward_terms``, ``_termination``,
-    ``observation_vector``, ``control_error``, ``_command`` and ``_record_gaps``.
+    ``observation_vector``, ``control_error``, ``_command`` and ``_record_gaps``, and may override
+    ``_was_commanded`` (default ``True``).
 
     :param config: config overrides (validated, see ``default_config``)
     :param render_mode: ``None``, ``"human"`` or ``"rgb_array"``
@@ -178,8 +181,17 @@ class DrivingTaskEnv(AbstractEnv):
             "is_success": reason == "success",
             "crashed": bool(self.vehicle.crashed),
             "termination_reason": reason,
+            "commanded": bool(self._was_commanded()),
             **self.metrics.summary(),
         }
+
+    def _was_commanded(self) -> bool:
+        """Whether the decision module asked for the manoeuvre in this episode (default: always, e.g. the merge).
+
+        Episodes without a command (lane change: no feasible side in time, so the ego keeps its lane) are successes
+        for a do-nothing policy; evaluation reports the success rate over the commanded episodes next to the overall one.
+        """
+        return True
 
     def render(self) -> np.ndarray | None:
         """Render; ``rgb_array`` draws offscreen, so it also works headless (``SDL_VIDEODRIVER=dummy``)."""

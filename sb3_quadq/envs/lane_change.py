@@ -297,6 +297,9 @@ class LaneChangeEnv(DrivingTaskEnv):
     def _command(self) -> float:
         return float(self.command)
 
+    def _was_commanded(self) -> bool:
+        return self.command != 0  # the command, once issued, is never withdrawn
+
     # -------------------------------------------------------------------------------------------- observation
     def observation_vector(self) -> np.ndarray:
         ego, n = self.vehicle, self.config["lanes_count"]
