@@ -17,10 +17,11 @@ Pendulum-v1:
 
 # The paper's §5.2 configuration: Adam, replay memory 2000, batch 64, gamma 0.95, hard target update every 1000
 # steps, lr 0.001 (ramp merge) / 0.0005 (lane change). Budget: 4000 / 6000 training episodes, converted to steps
-# with the mean episode length of the scripted PD controller (RampMerge-v0 ~100 steps, LaneChange-v0 ~130 steps at
-# 10 Hz). Not given by the paper, ours: exploration noise 0.1, learning_starts 100, pretrain_steps 1000.
-RampMerge-v0:
-  n_timesteps: 400000
+# with the mean episode length of the scripted PD controller on the 100 evaluation scenarios (RampMerge-v1 127
+# steps, RampMerge-v0 ~100, LaneChange-v0 ~130 at 10 Hz). Not given by the paper, ours: exploration noise 0.1,
+# learning_starts 100, pretrain_steps 1000.
+RampMerge-v1: &ramp_merge
+  n_timesteps: 500000
   policy: 'QuadQPolicy'
   learning_rate: !!float 1e-3
   buffer_size: 2000
@@ -31,6 +32,11 @@ RampMerge-v0:
   target_update_interval: 1000
   pretrain_steps: 1000
   exploration_noise_std: 0.1
+
+# RampMerge-v0 (the first version, kept to reproduce its results): the same settings, its own budget.
+RampMerge-v0:
+  <<: *ramp_merge
+  n_timesteps: 400000
 
 LaneChange-v0:
   n_timesteps: 800000

@@ -31,17 +31,11 @@ LaneChange-v0:
   pretrain_steps: 1000
   exploration_noise_std: 0.1
 
-# QuadQ on RampMerge-v0 with two changes (gamma 0.99, buffer 100000), the paper's budget otherwise.
-# With the paper config (gamma 0.95) QuadQ converges to the zero action: by 133k steps a_max of the PID network is 0
-# and every checkpoint's test return is -234.16 (seed 0, 400k steps, 12 checkpoints x 100 scenarios): merging by the
-# lane-centre controller at the ramp speed succeeds in all 100 test scenarios with the paper's sparse traffic, and
-# the time saved by accelerating pays only ~5 s later, beyond the 2 s horizon of gamma 0.95 at 10 Hz.
-# With gamma 0.99 and buffer 100000, before the mu saturation guard: seed 0 learned (test return -234.3 -> -189.8)
-# and seed 1 collapsed to the zero action by its first checkpoint (a_max pre-activation -60). With the guard
-# (mu_preactivation_bound=5, the default), 12 checkpoints x 100 scenarios, seeds 0/1/2: 98/99/97 % success,
-# 0 % collisions at 400k steps, test return -235.0 -> -206.2, -238.0 -> -196.8, -222.8 -> -186.8.
-RampMerge-v0:
-  n_timesteps: 400000
+# QuadQ on RampMerge-v1 with the same two changes as on RampMerge-v0 below (gamma 0.99, buffer 100000), the paper's
+# settings and budget otherwise (4000 episodes of the scripted PD's mean length, 127 steps: 500k steps).
+# The README's results table has what the three seeds reach.
+RampMerge-v1: &ramp_merge
+  n_timesteps: 500000
   policy: 'QuadQPolicy'
   learning_rate: !!float 1e-3
   buffer_size: 100000
@@ -52,3 +46,16 @@ RampMerge-v0:
   target_update_interval: 1000
   pretrain_steps: 1000
   exploration_noise_std: 0.1
+
+# QuadQ on RampMerge-v0 with two changes (gamma 0.99, buffer 100000), the paper's budget otherwise.
+# With the paper config (gamma 0.95) QuadQ converges to the zero action: by 133k steps a_max of the PID network is 0
+# and every checkpoint's test return is -234.16 (seed 0, 400k steps, 12 checkpoints x 100 scenarios): merging by the
+# lane-centre controller at the ramp speed succeeds in all 100 test scenarios with the paper's sparse traffic, and
+# the time saved by accelerating pays only ~5 s later, beyond the 2 s horizon of gamma 0.95 at 10 Hz.
+# With gamma 0.99 and buffer 100000, before the mu saturation guard: seed 0 learned (test return -234.3 -> -189.8)
+# and seed 1 collapsed to the zero action by its first checkpoint (a_max pre-activation -60). With the guard
+# (mu_preactivation_bound=5, the default), 12 checkpoints x 100 scenarios, seeds 0/1/2: 98/99/97 % success,
+# 0 % collisions at 400k steps, test return -235.0 -> -206.2, -238.0 -> -196.8, -222.8 -> -186.8.
+RampMerge-v0:
+  <<: *ramp_merge
+  n_timesteps: 400000

@@ -9,8 +9,8 @@ Pendulum-v1:
 # Baseline settings for the paper's tasks, the same for DDPG, TD3 and SAC: the same budget as QuadQ (4000 / 6000
 # episodes), the task's discount gamma 0.95, SB3's usual off-policy settings otherwise (replay 200k, batch 256,
 # 5000 warm-up steps, one gradient step per env step, [256, 256] networks), MultiInputPolicy on the Dict observation.
-RampMerge-v0:
-  n_timesteps: 400000
+RampMerge-v1: &ramp_merge
+  n_timesteps: 500000
   policy: 'MultiInputPolicy'
   learning_rate: !!float 1e-3
   buffer_size: 200000
@@ -20,6 +20,11 @@ RampMerge-v0:
   train_freq: 1
   gradient_steps: 1
   policy_kwargs: "dict(net_arch=[256, 256])"
+
+# RampMerge-v0 (the first version, kept to reproduce its results): the same settings, its own budget.
+RampMerge-v0:
+  <<: *ramp_merge
+  n_timesteps: 400000
 
 LaneChange-v0:
   n_timesteps: 800000

@@ -1,7 +1,9 @@
 """The paper's driving tasks as highway-env environments, registered with gymnasium on import.
 
 - ``LaneChange-v0`` (:class:`~sb3_quadq.envs.lane_change.LaneChangeEnv`): learned yaw acceleration.
-- ``RampMerge-v0`` (:class:`~sb3_quadq.envs.ramp_merge.RampMergeEnv`): learned longitudinal acceleration.
+- ``RampMerge-v1`` (:class:`~sb3_quadq.envs.ramp_merge.RampMergeEnv`): learned longitudinal acceleration.
+- ``RampMerge-v0`` (:class:`~sb3_quadq.envs.ramp_merge.RampMergeV0Env`): its first version, which a do-nothing
+  policy passes; kept to reproduce the results made on it.
 
 Entry points are import strings, so ``SubprocVecEnv`` workers and the RL Zoo (``--gym-packages sb3_quadq``) find them.
 """
@@ -10,15 +12,16 @@ from gymnasium.envs.registration import register, registry
 
 from sb3_quadq.envs.lane_change import LaneChangeEnv
 from sb3_quadq.envs.metrics import METRIC_KEYS
-from sb3_quadq.envs.ramp_merge import RampMergeEnv
+from sb3_quadq.envs.ramp_merge import RampMergeEnv, RampMergeV0Env
 
 ENV_IDS = {
     "LaneChange-v0": "sb3_quadq.envs.lane_change:LaneChangeEnv",
-    "RampMerge-v0": "sb3_quadq.envs.ramp_merge:RampMergeEnv",
+    "RampMerge-v1": "sb3_quadq.envs.ramp_merge:RampMergeEnv",
+    "RampMerge-v0": "sb3_quadq.envs.ramp_merge:RampMergeV0Env",
 }
 
 for _env_id, _entry_point in ENV_IDS.items():
     if _env_id not in registry:  # importing twice (or reloading) must not register twice
         register(id=_env_id, entry_point=_entry_point)
 
-__all__ = ["ENV_IDS", "METRIC_KEYS", "LaneChangeEnv", "RampMergeEnv"]
+__all__ = ["ENV_IDS", "METRIC_KEYS", "LaneChangeEnv", "RampMergeEnv", "RampMergeV0Env"]

@@ -1,4 +1,4 @@
-"""``RampMerge-v0``: the paper's ramp-merge task (§4.2, §5.1), learned longitudinal control.
+"""``RampMerge-v1``: the paper's ramp-merge task (§4.2, §5.1), learned longitudinal control.
 
 Road (x along the highway): ``lanes_count`` = 2 main lanes from x = 0 to the exit; an on-ramp whose straight part
 starts at x = 0 and converges (sine curve, 80 m) into an acceleration lane to the right of the rightmost lane. The
@@ -10,25 +10,35 @@ Lateral control follows the centre of the ego's target lane (ramp, then accelera
 rightmost main lane).
 
 Gap selection (the higher-level module of §4): the target gap is a pair (lead, lag) of consecutive vehicles in the
-rightmost main lane (either end may be open). At reset, and again whenever the current gap becomes infeasible
-before the merge is commanded, the module picks the gap whose centre, extrapolated at constant speeds to the time
-the ego reaches the first third of the acceleration lane, is closest to that point, among gaps long enough to take
-the ego with ``min_safe_gap`` + ``safe_time_gap`` x speed on both sides. A gap becomes infeasible when its lead or
-lag leaves the lane, a vehicle enters it, it shrinks below that length, or its lag has passed the end of the
-acceleration lane. The merge is commanded (lateral controller switched to the main lane) once the ego is on the
+rightmost main lane (either end may be open). At reset the module picks the gap whose centre, extrapolated at
+constant speeds to the ego's estimated arrival at the first third of the acceleration lane (ETA: the distance at
+the mean of the ego's and the traffic's speed), is closest to that point, among gaps long enough to take the ego
+with ``min_safe_gap`` + ``safe_time_gap`` x the lag's speed on both sides. It re-selects (``gap_reselection``)
+only when the gap ceases to exist (``"gone"``: its lead or lag left the lane, a vehicle entered it, or it closed
+below that length), not because the ego is too slow or too fast for it. The merge must be commanded within
+``merge_deadline_margin`` = 3 s of the ETA (each re-selection sets a new deadline), else the episode ends
+(``"missed_gap"``). The merge is commanded (lateral controller switched to the main lane) once the ego is on the
 acceleration lane inside the gap with bumper gaps of at least ``min_safe_gap`` + ``safe_time_gap`` x the
 follower's speed; after that the gap is fixed.
 
-Control error (eq. 6), positive = accelerate: ``[position error to the target slot / 10 m, speed error to it [m/s]]``.
-The slot is the gap centre (or ``open_gap_distance`` behind an open-ended gap's lead / ahead of its lag) moving at
-the mean speed of the gap's vehicles.
+Control error (eq. 6), positive = accelerate: ``[position error to the target slot / 10 m, speed error to it [m/s]]``,
+both along the road (the ego's speed component along x). The slot is the gap centre (or ``open_gap_distance``
+behind an open-ended gap's lead / ahead of its lag) moving at the mean speed of the gap's vehicles.
 
-Episode end: ``"success"`` when the merge is commanded, the ego is on the main lane within 0.5 m of its centre and
-its bumper gaps to the vehicles ahead and behind are at least ``min_safe_gap`` (terminated); ``"collision"``;
-``"merge_failed"`` when the ego's front reaches the end of the acceleration lane before merging (terminated);
-``"timeout"`` after ``duration`` seconds (truncated). The safety term Σ|Δd_lng| equals the gap length once the ego
-is inside the gap (about 1-2 per step with the paper's traffic), so the terminal penalties are larger than in the
-lane change: ``collision_penalty`` = ``merge_failed_penalty`` = -100, ``timeout_penalty`` = -50.
+Safe merge: from the merge command until ``settle_time`` = 3 s after the ego is aligned with the main lane (within
+0.5 m of its centre), the bumper gaps to the main-lane vehicles ahead of and behind the ego stay at least
+``min_safe_gap`` = 2 m and their time-to-collision at least ``success_min_ttc`` = 1.5 s, else ``"unsafe_merge"``;
+the follower never brakes harder than ``max_forced_braking`` = 3 m/s² where its IDM behind the ego's leader would
+not (the braking the ego forces on it), else ``"forced_braking"``; at alignment the follower closes in at most
+``max_closing_speed`` = 5 m/s if it is within ``closing_speed_headway`` = 6 s of the ego (time headway), else
+``"unsafe_merge"``. The episode ends at the first violation, or with
+``"success"`` at the end of the settle period (all terminated). Other ends: ``"collision"``; ``"merge_failed"`` when
+the ego's front reaches the end of the acceleration lane before merging; ``"timeout"`` after ``duration`` seconds
+(truncated). Every failure costs -100 (``<reason>_penalty``; timeout -50).
+
+``RampMerge-v0`` (:class:`RampMergeV0Env`) is the first version as a preset of the same code: gaps re-selected
+whenever infeasible for the ego, no deadline, success at the instant of alignment with 2 m gaps, Table 1's plain
+Σ|Δd_lng|. A do-nothing policy passes it (docs/environments.md); keep it only to reproduce the results made on it.
 """
 
 from __future__ import annotations
@@ -42,7 +52,7 @@ from highway_env.road.road import RoadNetwork
 from sb3_quadq.envs.base import DrivingTaskEnv
 from sb3_quadq.envs.config import Key, weights_key
 from sb3_quadq.envs.observation import VEHICLE_FEATURES, vehicle_slot
-from sb3_quadq.envs.rewards import RAMP_MERGE_WEIGHTS, ramp_merge_reward
+from sb3_quadq.envs.rewards import RAMP_MERGE_WEIGHTS, ramp_merge_gap_features, ramp_merge_reward
 from sb3_quadq.envs.road import FastRoad
 from sb3_quadq.envs.traffic import KMH
 from sb3_quadq.envs.vehicles import LongitudinalAccelerationAction, MergingVehicle
@@ -55,6 +65,8 @@ EXIT_LENGTH = 120.0  # [m] main road after the acceleration lane
 POSITION_SCALE = 10.0  # [m] unit of the position error channel
 
 _SLOTS = ("gap_lead", "gap_lag", "own_front", "lead_front", "lag_rear")
+#: Ends other than success and timeout, each with a ``<reason>_penalty`` config key.
+FAILURES = ("collision", "merge_failed", "missed_gap", "unsafe_merge", "forced_braking")
 
 
 class RampMergeEnv(DrivingTaskEnv):
@@ -74,12 +86,14 @@ class RampMergeEnv(DrivingTaskEnv):
         ("to_lane_end", 250.0, "distance to the end of the acceleration lane [m]"),
         ("merge_commanded", 1.0, "1 once the merge is commanded"),
         ("on_main_lane", 1.0, "1 when the ego is on the main lane"),
+        ("to_deadline", 10.0, "time left until the merge deadline, 0 once commanded [s]"),
         *(
             (f"{slot}_{name}", scale, f"{slot.replace('_', ' ')} vehicle: {doc}")
             for slot in _SLOTS
             for name, scale, doc in VEHICLE_FEATURES
         ),
     )
+    N_EGO_FEATURES = 9
     CONTROL_ERROR_CHANNELS = ("position_error [10 m]", "speed_error [m/s]")
     JERK_AXIS = "longitudinal"
     TASK_SCHEMA: ClassVar[dict] = {
@@ -91,10 +105,16 @@ class RampMergeEnv(DrivingTaskEnv):
         "min_safe_gap": Key("float", 0.0, 50.0),
         "safe_time_gap": Key("float", 0.0, 5.0),
         "open_gap_distance": Key("float", 5.0, 200.0),
+        "gap_reselection": Key("choice", choices=("gone", "infeasible")),
+        "merge_deadline_margin": Key("float_or_none", 0.0, 600.0),
+        "settle_time": Key("float", 0.0, 20.0),
+        "success_min_ttc": Key("float", 0.0, 20.0),
+        "max_forced_braking": Key("float_or_none", 0.0, 20.0),
+        "max_closing_speed": Key("float_or_none", 0.0, 50.0),
+        "closing_speed_headway": Key("float", 0.0, 60.0),
+        "safety_feature": Key("choice", choices=("slot_deviation", "gap_distance")),
         "reward_weights": weights_key(RAMP_MERGE_WEIGHTS),
-        "collision_penalty": Key("float", -1e6, 0.0),
-        "merge_failed_penalty": Key("float", -1e6, 0.0),
-        "timeout_penalty": Key("float", -1e6, 0.0),
+        **{f"{reason}_penalty": Key("float", -1e6, 0.0) for reason in FAILURES},
     }
 
     @classmethod
@@ -110,9 +130,16 @@ class RampMergeEnv(DrivingTaskEnv):
                 "min_safe_gap": 2.0,  # [m] smallest bumper gap for merging and success
                 "safe_time_gap": 0.5,  # [s] added time gap x follower speed for gap choice and the merge command
                 "open_gap_distance": 40.0,  # [m] target slot distance from the only vehicle of an open-ended gap
+                "gap_reselection": "gone",  # re-select only when the gap ceases to exist
+                "merge_deadline_margin": 3.0,  # [s] after the selection's ETA; None: no deadline
+                "settle_time": 3.0,  # [s] the merge window goes on this long after alignment
+                "success_min_ttc": 1.5,  # [s] to the main-lane vehicles ahead and behind, over the window
+                "max_forced_braking": 3.0,  # [m/s²] braking the ego may force on its follower; None: not checked
+                "max_closing_speed": 5.0,  # [m/s] of the follower at alignment; None: not checked
+                "closing_speed_headway": 6.0,  # [s] ... when the follower is closer than this time headway
+                "safety_feature": "slot_deviation",  # f_s1 argument (rewards.ramp_merge_gap_features)
                 "reward_weights": dict(RAMP_MERGE_WEIGHTS),
-                "collision_penalty": -100.0,
-                "merge_failed_penalty": -100.0,
+                **{f"{reason}_penalty": -100.0 for reason in FAILURES},
                 "timeout_penalty": -50.0,
             }
         )
@@ -187,8 +214,11 @@ class RampMergeEnv(DrivingTaskEnv):
         self.start_lateral_y = float(ramp.position(0.0, 0.0)[1])
         self.merge_commanded = False
         self.merged = False
+        self.aligned_time = np.nan
+        self.failure = ""
         self.success = False
         self.gap: tuple = (None, None)
+        self.merge_deadline = np.inf
         self.gap_reselections = 0
         self._select_gap()
         self.gap_reselections = 0
@@ -202,24 +232,30 @@ class RampMergeEnv(DrivingTaskEnv):
     def _required_gap(self, follower_speed: float) -> float:
         return self.config["min_safe_gap"] + self.config["safe_time_gap"] * follower_speed
 
+    def _long_enough(self, lead_x: float, lag_x: float, lag_speed: float) -> bool:
+        """Room between the lead's and the lag's centres for the ego with the required gap on both sides."""
+        return lead_x - lag_x - self.vehicle.LENGTH >= self.vehicle.LENGTH + 2 * self._required_gap(lag_speed)
+
     def _select_gap(self) -> None:
-        """Pick the gap closest to the ego's arrival point (see the module docstring)."""
+        """Pick the gap closest to the ego's arrival point and set the merge deadline (see the module docstring)."""
         ego, vehicles = self.vehicle, self._main_lane_vehicles()
         aim_x = self.merge_x + self.config["acceleration_lane_length"] / 3
         mean_speed = float(np.mean([v.speed for v in vehicles])) if vehicles else ego.speed
-        arrival = max(aim_x - ego.position[0], 0.0) / max(0.5 * (ego.speed + mean_speed), 5.0)
+        arrival = max(aim_x - ego.position[0], 0.0) / max(0.5 * (ego.speed + mean_speed), 5.0)  # the ETA [s]
         candidates = list(zip([None, *vehicles], [*vehicles, None], strict=True))  # (lag, lead) pairs, rear to front
         best, best_cost = (None, None), np.inf
         for lag, lead in candidates:
             lead_x = lead.position[0] + lead.speed * arrival if lead else np.inf
             lag_x = lag.position[0] + lag.speed * arrival if lag else -np.inf
-            if lead and lag and lead_x - lag_x - ego.LENGTH < ego.LENGTH + 2 * self._required_gap(mean_speed):
+            if lead and lag and not self._long_enough(lead_x, lag_x, lag.speed):
                 continue
             centre = self._slot_x(lead_x if lead else None, lag_x if lag else None, aim_x)
             if abs(centre - aim_x) < best_cost:
                 best, best_cost = (lead, lag), abs(centre - aim_x)
         self.gap = best
         self.gap_reselections += 1
+        margin = self.config["merge_deadline_margin"]
+        self.merge_deadline = self.time + arrival + margin if margin is not None else np.inf
 
     def _slot_x(self, lead_x: float | None, lag_x: float | None, default: float) -> float:
         if lead_x is not None and lag_x is not None:
@@ -230,7 +266,8 @@ class RampMergeEnv(DrivingTaskEnv):
             return lag_x + self.config["open_gap_distance"]
         return default
 
-    def _gap_feasible(self) -> bool:
+    def _gap_exists(self) -> bool:
+        """The gap's vehicles are still consecutive in the main lane, with room for the ego between them."""
         lead, lag = self.gap
         vehicles = self._main_lane_vehicles()
         ids = [id(v) for v in vehicles]
@@ -241,43 +278,67 @@ class RampMergeEnv(DrivingTaskEnv):
         expected_lead = 0 if lag is None else i_lag + 1
         if (lead is None and expected_lead != len(vehicles)) or (lead is not None and i_lead != expected_lead):
             return False  # someone entered the gap
-        if lag is not None and lag.position[0] > self.lane_end_x:
-            return False
-        if lead is not None and lag is not None:
-            length = lead.position[0] - lag.position[0] - self.vehicle.LENGTH
-            return length >= self.vehicle.LENGTH + 2 * self._required_gap(lag.speed)
-        return True
+        return lead is None or lag is None or self._long_enough(lead.position[0], lag.position[0], lag.speed)
 
-    def _in_gap_safely(self, time_gap: bool = True) -> bool:
+    def _gap_feasible(self) -> bool:
+        """``RampMerge-v0``'s rule: the gap also stops being a target once its lag is past the acceleration lane."""
+        lag = self.gap[1]
+        return self._gap_exists() and not (lag is not None and lag.position[0] > self.lane_end_x)
+
+    def _in_gap_safely(self) -> bool:
+        """The ego is alongside the gap with the required bumper gaps to its lead and lag (merge command)."""
         ego = self.vehicle
-        lead, lag = self.gap if not self.merged else self.road.neighbour_vehicles(ego, ego.lane_index)
-        needed_front = self._required_gap(ego.speed) if time_gap else self.config["min_safe_gap"]
-        if lead is not None and lead.position[0] - ego.position[0] - ego.LENGTH < needed_front:
+        lead, lag = self.gap
+        if lead is not None and lead.position[0] - ego.position[0] - ego.LENGTH < self._required_gap(ego.speed):
             return False
-        needed_rear = self._required_gap(lag.speed) if (time_gap and lag is not None) else self.config["min_safe_gap"]
-        return not (lag is not None and ego.position[0] - lag.position[0] - ego.LENGTH < needed_rear)
+        return not (lag is not None and ego.position[0] - lag.position[0] - ego.LENGTH < self._required_gap(lag.speed))
 
     # ----------------------------------------------------------------------------------------------- task
     def _update_task(self) -> None:
         ego = self.vehicle
-        on_acceleration_lane = tuple(ego.lane_index) == self.acceleration_lane
         if not self.merge_commanded:
-            if not self._gap_feasible():
+            keep = self._gap_exists() if self.config["gap_reselection"] == "gone" else self._gap_feasible()
+            if not keep:
                 self._select_gap()
-            if on_acceleration_lane:
+            if tuple(ego.lane_index) == self.acceleration_lane:
                 self.road.ego_intent = (ego, self.main_lane)  # lagging drivers see the ego alongside
                 if self._in_gap_safely():
                     self.merge_commanded = True
                     ego.target_lane_index = self.main_lane
+        if not self.merge_commanded or ego.crashed or self.failure:
+            return
         on_main = self.road.line_of.get(tuple(ego.lane_index)) == self.road.line_of[self.main_lane]
-        if self.merge_commanded and on_main and not self.merged:
-            _, lateral = ego.lane.local_coordinates(ego.position)
-            if abs(lateral) <= 0.5:
-                self.merged = True
-                self.road.ego_intent = None
-        self.success = self.merged and not ego.crashed and self._in_gap_safely(time_gap=False)
+        if on_main and not self.merged and abs(ego.lane.local_coordinates(ego.position)[1]) <= 0.5:
+            self.merged, self.aligned_time = True, self.time
+            self.road.ego_intent = None
+        self.failure = self._merge_violation()
+        settled = self.time - self.aligned_time >= self.config["settle_time"] - 1e-9
+        self.success = not self.failure and self.merged and settled
         if self.success:
-            self.metrics.completion_time = self.time
+            self.metrics.completion_time = self.aligned_time
+
+    def _merge_violation(self) -> str:
+        """The first safe-merge condition the window breaks this step (``""``: none), see the module docstring."""
+        ego, config = self.vehicle, self.config
+        front, rear = self.road.neighbour_vehicles(ego, self.main_lane)
+        for lead, follower in ((front, ego), (ego, rear)):
+            if lead is None or follower is None:
+                continue
+            gap = lead.position[0] - follower.position[0] - (lead.LENGTH + follower.LENGTH) / 2
+            closing = follower.speed - lead.speed
+            if gap < config["min_safe_gap"] or (closing > 0 and gap < config["success_min_ttc"] * closing):
+                return "unsafe_merge"
+        if rear is None:
+            return ""
+        limit = config["max_closing_speed"]
+        rear_gap = ego.position[0] - rear.position[0] - (ego.LENGTH + rear.LENGTH) / 2
+        near = rear_gap < config["closing_speed_headway"] * rear.speed  # a follower far back has time to adapt
+        if limit is not None and self.time == self.aligned_time and near and rear.speed - ego.speed > limit:
+            return "unsafe_merge"
+        limit = config["max_forced_braking"]
+        if limit is not None and rear.action["acceleration"] < -limit and rear.acceleration(rear, front) >= -limit:
+            return "forced_braking"  # it brakes that hard behind the ego, not behind the ego's leader
+        return ""
 
     def _slot(self) -> tuple[float, float, float]:
         """Target slot position [m], speed [m/s] and acceleration [m/s²] along the main road."""
@@ -286,40 +347,50 @@ class RampMergeEnv(DrivingTaskEnv):
         ego = self.vehicle
         x = self._slot_x(lead.position[0] if lead else None, lag.position[0] if lag else None, ego.position[0])
         if not present:
-            return x, ego.speed, ego.action["acceleration"]
+            return x, self._ego_vx(), ego.action["acceleration"]
         speed = float(np.mean([v.speed for v in present]))
         acc = float(np.mean([v.action["acceleration"] for v in present]))
         return x, speed, acc
+
+    def _ego_vx(self) -> float:
+        """The ego's speed along the road [m/s]."""
+        return float(self.vehicle.speed * np.cos(self.vehicle.heading))
 
     def control_error(self) -> tuple[np.ndarray, np.ndarray]:
         """Δs = [position error to the target slot (10 m), speed error (m/s)] and its rate; positive = accelerate."""
         ego = self.vehicle
         x, speed, acc = self._slot()
-        ego_vx = ego.speed * np.cos(ego.heading)
-        error = np.array([(x - ego.position[0]) / POSITION_SCALE, speed - ego.speed])
-        rate = np.array([(speed - ego_vx) / POSITION_SCALE, acc - ego.action["acceleration"]])
+        speed_error = speed - self._ego_vx()
+        error = np.array([(x - ego.position[0]) / POSITION_SCALE, speed_error])
+        rate = np.array([speed_error / POSITION_SCALE, acc - ego.action["acceleration"]])
         return error, rate
 
     def gap_distances(self) -> list[float]:
         """Δd_lng [m]: longitudinal distances from the ego to the target gap's existing lead and lag."""
         return [v.position[0] - self.vehicle.position[0] for v in self.gap if v is not None]
 
-    def _reward_terms(self) -> dict[str, float]:
-        return self.table1_reward(self.gap_distances(), self.action_type.last_action, self.dt, self.config["reward_weights"])
+    def slot_distances(self) -> list[float]:
+        """Δd*_lng [m]: the same distances from the target slot instead of the ego."""
+        slot_x = self._slot()[0]
+        return [v.position[0] - slot_x for v in self.gap if v is not None]
 
-    @staticmethod
-    def table1_reward(gap_distances: list[float], acceleration: float, dt: float, weights: dict) -> dict:
-        """Table 1 ramp-merge reward terms from the state (see :func:`sb3_quadq.envs.rewards.ramp_merge_reward`)."""
-        return ramp_merge_reward(gap_distances, acceleration, dt, weights)
+    def _reward_terms(self) -> dict[str, float]:
+        slot = self.slot_distances() if self.config["safety_feature"] == "slot_deviation" else None
+        features = ramp_merge_gap_features(self.gap_distances(), slot)
+        return ramp_merge_reward(features, self.action_type.last_action, self.dt, self.config["reward_weights"])
 
     def _termination(self) -> tuple[bool, bool, str]:
         ego = self.vehicle
         if ego.crashed:
             return True, False, "collision"
+        if self.failure:
+            return True, False, self.failure
         if self.success:
             return True, False, "success"
         if tuple(ego.lane_index) == self.acceleration_lane and ego.position[0] + ego.LENGTH / 2 >= self.lane_end_x:
             return True, False, "merge_failed"
+        if not self.merge_commanded and self.time > self.merge_deadline + 1e-9:
+            return True, False, "missed_gap"
         if ego.position[0] >= self.lane_end_x + EXIT_LENGTH - ego.LENGTH:
             return True, False, "merge_failed"
         if self.time >= self.config["duration"] - 1e-9:
@@ -334,17 +405,18 @@ class RampMergeEnv(DrivingTaskEnv):
         ego = self.vehicle
         _, lateral = self.road.network.get_lane(ego.target_lane_index).local_coordinates(ego.position)
         on_main = self.road.line_of.get(tuple(ego.lane_index)) == self.road.line_of[self.main_lane]
-        values = [
-            ego.speed,
-            self._last["long_acc"],
-            -lateral,
-            -ego.heading,
-            self.merge_x - ego.position[0],
-            self.lane_end_x - ego.position[0],
-            float(self.merge_commanded),
-            float(on_main),
-        ]
-        features = [v / scale for v, (_, scale, _) in zip(values, self.FEATURES, strict=False)]
+        values = {
+            "speed": ego.speed,
+            "long_acc": self._last["long_acc"],
+            "lateral": -lateral,
+            "heading": -ego.heading,
+            "to_merge_point": self.merge_x - ego.position[0],
+            "to_lane_end": self.lane_end_x - ego.position[0],
+            "merge_commanded": float(self.merge_commanded),
+            "on_main_lane": float(on_main),
+            "to_deadline": 0.0 if self.merge_commanded else min(self.merge_deadline - self.time, 1e3),
+        }
+        features = [values[name] / scale for name, scale, _ in self.FEATURES[: self.N_EGO_FEATURES]]
         lead, lag = self.gap
         own_front, _ = self.road.neighbour_vehicles(ego, ego.lane_index)
         lead_front = self.road.neighbour_vehicles(lead, self.main_lane)[0] if lead is not None else None
@@ -354,12 +426,39 @@ class RampMergeEnv(DrivingTaskEnv):
         return np.array(features)
 
     def _record_gaps(self) -> None:
+        """Own-lane leader and follower; from the merge command on, those of the main lane that the ego moves into."""
         ego = self.vehicle
-        front, rear = self.road.neighbour_vehicles(ego, ego.lane_index)
-        lead, lag = self.gap
-        pairs = [(front, ego), (ego, rear)]
-        if tuple(ego.lane_index) == self.acceleration_lane or self.merge_commanded:
-            pairs += [(lead, ego), (ego, lag)]
-        for a, b in pairs:
+        lane = self.main_lane if self.merge_commanded else ego.lane_index
+        front, rear = self.road.neighbour_vehicles(ego, lane)
+        for a, b in ((front, ego), (ego, rear)):
             if a is not None and b is not None and a.position[0] - b.position[0] >= (a.LENGTH + b.LENGTH) / 2:
                 self._record_pair_gap(a, b)
+
+
+class RampMergeV0Env(RampMergeEnv):
+    """``RampMerge-v0``: the first version of the task, a preset of :class:`RampMergeEnv`'s config.
+
+    The gap is re-selected whenever it is infeasible for the ego (also when the ego is too slow for it), there is no
+    merge deadline, success is tested at the instant of alignment (bumper gaps >= 2 m, no TTC, closing-speed or
+    braking check) and f_s1 is Table 1's plain |Δd_lng|; no ``to_deadline`` feature. A do-nothing policy passes
+    it: keep it only to reproduce results made on it.
+    """
+
+    FEATURES = tuple(f for f in RampMergeEnv.FEATURES if f[0] != "to_deadline")
+    N_EGO_FEATURES = RampMergeEnv.N_EGO_FEATURES - 1
+
+    @classmethod
+    def default_config(cls) -> dict:
+        config = super().default_config()
+        config.update(
+            {
+                "gap_reselection": "infeasible",
+                "merge_deadline_margin": None,
+                "settle_time": 0.0,
+                "success_min_ttc": 0.0,
+                "max_forced_braking": None,
+                "max_closing_speed": None,
+                "safety_feature": "gap_distance",
+            }
+        )
+        return config

@@ -3,7 +3,7 @@
 =========  ==========================  ===============================  ======  ===========  ==========
 Table 1    Lane change                 Ramp merge                       weight  Lane change  Ramp merge
 =========  ==========================  ===============================  ======  ===========  ==========
-f_s1       None                        Σ_{lead, lag} |Δd_lng|           w_s1    None         0.01
+f_s1       None                        Σ_{lead, lag} |Δd_lng − Δd*_lng|  w_s1    None         0.01
 f_s2       |Δd_lt|                     None                             w_s2    0.05         None
 f_c1       |a_lt|                      |a_lg|                           w_c1    0.5          0.5
 f_c2       |ω|                         None                             w_c2    2.0          None
@@ -13,7 +13,12 @@ f_t        |Δt|                        |Δt|                             w_t   
 Config keys of ``reward_weights`` and the symbol each one is:
 
 - ``"gap_distance"`` = w_s1 (ramp merge): on the longitudinal distances [m] from the ego to the leading and
-  lagging vehicle of the target gap (eq. 9 sums over the L adjacent vehicles that exist).
+  lagging vehicle of the target gap (eq. 9 sums over the L adjacent vehicles that exist), measured from the
+  target slot (:func:`ramp_merge_gap_features`): Δd*_lng is the distance that vehicle would have from an ego in
+  the slot, so f_s1 is 0 in the slot and grows linearly in both directions. Table 1's plain |Δd_lng| (kept for
+  ``RampMerge-v0``) sums to the gap length wherever the ego is inside the gap and so pulls nowhere; the paper
+  leaves f_s1 open ("can be a power function"), and the distance from a centred, safe slot is the simplest f
+  that pulls toward it.
 - ``"lateral_deviation"`` = w_s2 (lane change): on the lateral distance [m] to the target-lane centre line.
 - ``"action"`` = w_c1 (both): on the physical action, yaw acceleration [rad/s²] / longitudinal acceleration [m/s²].
 - ``"yaw_rate"`` = w_c2 (lane change): on the yaw rate [rad/s].
@@ -48,12 +53,26 @@ def lane_change_reward(
     }
 
 
+def ramp_merge_gap_features(gap_distances: list[float], slot_distances: list[float] | None = None) -> list[float]:
+    """The arguments of f_s1 = |·|, one per existing vehicle of the target gap.
+
+    :param gap_distances: Δd_lng, vehicle x minus ego x, for the gap's lead and lag that exist [m]
+    :param slot_distances: Δd*_lng, vehicle x minus the target slot's x, in the same order; ``None`` gives
+        Table 1's plain Δd_lng (``RampMerge-v0``)
+    :return: Δd_lng − Δd*_lng per vehicle (the ego's distance from the slot, once per vehicle), or Δd_lng
+    """
+    if slot_distances is None:
+        return list(gap_distances)
+    return [d - d_slot for d, d_slot in zip(gap_distances, slot_distances, strict=True)]
+
+
 def ramp_merge_reward(
     gap_distances: list[float], acceleration: float, dt: float, weights: dict[str, float]
 ) -> dict[str, float]:
-    """Table 1, ramp merge: −w_s1 Σ_{lead, lag} |Δd_lng| − w_c1 |a_lg| − w_t |Δt|.
+    """Table 1, ramp merge: −w_s1 Σ_{lead, lag} |Δd_lng − Δd*_lng| − w_c1 |a_lg| − w_t |Δt|.
 
-    :param gap_distances: Δd_lng to each existing vehicle of the target gap (lead, lag) [m]
+    :param gap_distances: the f_s1 arguments of :func:`ramp_merge_gap_features`, one per existing vehicle of the
+        target gap [m]
     :param acceleration: a_lg, the applied (clipped) longitudinal acceleration [m/s²]
     :param dt: Δt, the step interval [s]
     :param weights: ``RAMP_MERGE_WEIGHTS``-style dict

@@ -1,0 +1,94 @@
+"""Does a task separate good controllers from bad? The reference controllers on its evaluation scenarios.
+
+Runs each of :data:`sb3_quadq.envs.reference_policies.REFERENCE_POLICIES` on the scenarios that the checkpoint
+evaluation uses (episode i starts from ``reset(seed=1_000_000 + i)``) and prints a Markdown table: success,
+collisions, each ending, percentiles of the smallest TTC and gap, and the return::
+
+    python -m sb3_quadq.task_validity --env RampMerge-v1 --episodes 100
+
+A task is useful only when the zero action fails most episodes and the scripted PD passes nearly all of them
+(docs/environments.md has the tables of both tasks).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from collections.abc import Sequence
+
+import gymnasium as gym
+import numpy as np
+import pandas as pd
+
+import sb3_quadq  # noqa: F401  (registers the envs)
+from sb3_quadq.envs.reference_policies import REFERENCE_POLICIES, ReferencePolicy
+from sb3_quadq.evaluation import run_test_episodes
+
+SCENARIO_SEED = 1_000_000
+
+
+def evaluate_reference_policies(env_id: str, n_episodes: int = 100, policies: Sequence[str] = REFERENCE_POLICIES,
+                                noise_std: float = 1.0, env_kwargs: dict | None = None,
+                                scenario_seed: int = SCENARIO_SEED) -> pd.DataFrame:  # fmt: skip
+    """One row per policy × episode (the columns of ``run_test_episodes`` plus ``policy``).
+
+    :param env_id: a registered env id
+    :param n_episodes: episodes per policy, on the seeds ``scenario_seed + i``
+    :param policies: names from ``REFERENCE_POLICIES``
+    :param noise_std: noise of ``pd_noise`` in the action's units
+    :param env_kwargs: passed to ``gym.make``
+    :param scenario_seed: seed of the first scenario
+    """
+    env_kwargs = env_kwargs or {}
+    seeds = [scenario_seed + i for i in range(n_episodes)]
+    frames = []
+    for name in policies:
+        policy = ReferencePolicy(name, gym.make(env_id, **env_kwargs), noise_std=noise_std)
+        rows, _ = run_test_episodes(policy, lambda: gym.make(env_id, **env_kwargs), seeds, n_envs=1)  # type: ignore[arg-type]
+        frames.append(pd.DataFrame(rows).assign(policy=name))
+    return pd.concat(frames, ignore_index=True)
+
+
+def validity_table(episodes: pd.DataFrame) -> str:
+    """Markdown table of :func:`evaluate_reference_policies`' rows, one line per policy."""
+    reasons = sorted(set(episodes["termination_reason"]) - {"success"})
+    header = ["policy", "success", "collisions", *reasons, "min TTC p10 / p50 [s]", "min gap p10 / p50 [m]", "return"]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for name, group in episodes.groupby("policy", sort=False):
+        share = group["termination_reason"].value_counts(normalize=True) * 100
+        ttc = np.percentile(group["min_ttc"], [10, 50], method="lower")  # "lower": inf (never closing) stays inf
+        gap = np.percentile(group["min_gap"], [10, 50], method="lower")
+        cells = [
+            name,
+            f"{100 * group['is_success'].mean():.0f} %",
+            f"{100 * group['crashed'].mean():.0f} %",
+            *(f"{share.get(reason, 0.0):.0f} %" for reason in reasons),
+            f"{ttc[0]:.2f} / {ttc[1]:.2f}",
+            f"{gap[0]:.1f} / {gap[1]:.1f}",
+            f"{group['return'].mean():.1f} ± {group['return'].std():.1f}",
+        ]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--env", required=True, help="env id, e.g. RampMerge-v1")
+    parser.add_argument("--episodes", type=int, default=100, help="scenarios per policy (default 100)")
+    parser.add_argument("--policies", nargs="+", default=list(REFERENCE_POLICIES), choices=REFERENCE_POLICIES)
+    parser.add_argument("--noise-std", type=float, default=1.0, help="pd_noise's noise in the action's units")
+    parser.add_argument("--csv", default=None, help="also write the per-episode rows here")
+    args = parser.parse_args(argv)
+    if args.episodes < 1:
+        parser.error(f"--episodes must be >= 1, got {args.episodes}")
+    start = time.time()
+    episodes = evaluate_reference_policies(args.env, args.episodes, args.policies, args.noise_std)
+    if args.csv:
+        episodes.to_csv(args.csv, index=False)
+    print(validity_table(episodes))
+    print(f"{args.env}, {args.episodes} scenarios from reset(seed={SCENARIO_SEED}) on, "
+          f"pd_noise std {args.noise_std}; {time.time() - start:.0f} s")  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
