@@ -1,5 +1,5 @@
 """
-Train with the RL Zoo: ``python train.py --algo quadq --env RampMerge-v0`` (every rl-zoo3 flag works).
+Train with the RL Zoo: ``python train.py --algo quadq --env RampMerge-v1`` (every rl-zoo3 flag works).
 
 ``--algo X`` reads ``zoo_configs/X.yml`` unless ``--conf-file`` is given; one torch thread unless ``--num-threads``.
 """

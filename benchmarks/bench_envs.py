@@ -1,4 +1,4 @@
-"""Steps per second of LaneChange-v0 and RampMerge-v0 against highway-env's merge-v0, in one run.
+"""Steps per second of LaneChange-v0 and RampMerge-v1 against highway-env's merge-v0, in one run.
 
 merge-v0 is configured as the issue asks: a continuous longitudinal action and simulation_frequency =
 policy_frequency = 10 Hz. Every env gets random actions from its own seeded action space; episodes restart on
@@ -47,7 +47,7 @@ def main() -> None:
     args = parser.parse_args()
 
     envs = {"merge-v0 (10/10 Hz, continuous)": ("merge-v0", MERGE_V0_CONFIG), "LaneChange-v0": ("LaneChange-v0", None)}
-    envs["RampMerge-v0"] = ("RampMerge-v0", None)
+    envs["RampMerge-v1"] = ("RampMerge-v1", None)
     results: dict[str, list[float]] = {name: [] for name in envs}
     for repeat in range(args.repeats):
         for name, (env_id, config) in envs.items():

@@ -1,6 +1,7 @@
 """sb3-quadq: the Quadratic Q-network for Stable-Baselines3, and the paper's driving tasks.
 
-Importing the package registers the gymnasium environments ``LaneChange-v0`` and ``RampMerge-v0``.
+Importing the package registers the gymnasium environments ``LaneChange-v0`` and ``RampMerge-v1`` (and
+``RampMerge-v0``, its first version).
 """
 
 from importlib.metadata import PackageNotFoundError, version

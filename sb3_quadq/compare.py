@@ -2,7 +2,7 @@
 QuadQ against DDPG, TD3 and SAC, side by side: one command runs the matrix and writes the report.
 
     python -m sb3_quadq.compare --algos quadq ddpg td3 sac quadq-mlp quadq-no-pretrain \\
-        --envs RampMerge-v0 LaneChange-v0 --seeds 0 1 2 --out reports/NAME
+        --envs RampMerge-v1 LaneChange-v0 --seeds 0 1 2 --out reports/NAME
 
 Every run is a ``train.py`` run with the committed zoo config of its algorithm (``--conf-file ALGO=PATH`` picks
 another), the same budget for every algorithm (the config's, or ``--n-timesteps``) and the checkpoint evaluation
@@ -364,7 +364,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         prog="python -m sb3_quadq.compare", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument("--algos", nargs="+", default=["quadq", "ddpg", "td3", "sac"], help=f"among {list(ENTRIES)}")
-    parser.add_argument("--envs", nargs="+", default=["RampMerge-v0", "LaneChange-v0"])
+    parser.add_argument("--envs", nargs="+", default=["RampMerge-v1", "LaneChange-v0"])
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     parser.add_argument("--out", required=True, help="report folder (runs go to OUT/runs)")
     parser.add_argument("--n-timesteps", type=int, default=None, help="budget of every run (default: each config's)")

@@ -1,7 +1,7 @@
 """
 Optuna tuning of the reward weights (Table 1), replacing the paper's manual tuning (§3.4).
 
-``python -m sb3_quadq.tune_rewards --env RampMerge-v0 --algo quadq --n-trials 40 --n-timesteps 100000
+``python -m sb3_quadq.tune_rewards --env RampMerge-v1 --algo quadq --n-trials 40 --n-timesteps 100000
 --storage sqlite:///tune.db --study-name NAME --out tune/NAME`` (also ``sb3-quadq tune-rewards ...``).
 
 Each trial samples the env's Table 1 weights log-uniformly around the paper's values (by default one decade either

@@ -15,6 +15,7 @@ import pytest
 
 from sb3_quadq import QuadQ
 from sb3_quadq.envs import METRIC_KEYS
+from sb3_quadq.envs.reference_policies import ReferencePolicy
 from sb3_quadq.evaluation import CheckpointEvalCallback, checkpoint_schedule, read_state, run_test_episodes
 from sb3_quadq.plots import write_figures
 
@@ -38,16 +39,28 @@ def test_schedule_is_even_and_ends_at_the_budget():
 
 
 def test_same_scenarios_at_every_checkpoint():
-    """A fixed policy tested twice gives identical episodes: the scenarios depend only on the seeds."""
-    model = QuadQ("QuadQPolicy", "RampMerge-v0", seed=0)
+    """The scenarios depend only on the seeds: not on how many test envs run side by side, nor on the run.
+
+    Compared exactly only where no float can differ: the scripted PD works element by element, so its actions do not
+    depend on the batch; a network's do (its matrix products round differently per batch size and per CPU, e.g. with
+    AVX-512), so QuadQ is compared with itself at the same batch sizes.
+    """
     seeds = [7, 8, 9]
-    rows_a, traces_a = run_test_episodes(model, lambda: gym.make("RampMerge-v0"), seeds, n_envs=2, n_trace_episodes=1)
-    rows_b, _ = run_test_episodes(model, lambda: gym.make("RampMerge-v0"), seeds, n_envs=3)
+    make_env = lambda: gym.make("RampMerge-v1")  # noqa: E731
+    pd = ReferencePolicy("pd", make_env())
+    rows_a, traces_a = run_test_episodes(pd, make_env, seeds, n_envs=2, n_trace_episodes=1)
+    rows_b, _ = run_test_episodes(pd, make_env, seeds, n_envs=3)
     assert [r["return"] for r in rows_a] == [r["return"] for r in rows_b]
-    assert [r["seed"] for r in rows_a] == seeds
+    assert [r["length"] for r in rows_a] == [r["length"] for r in rows_b]
+    model = QuadQ("QuadQPolicy", "RampMerge-v1", seed=0)
+    rows_c, _ = run_test_episodes(model, make_env, seeds, n_envs=2)
+    rows_d, _ = run_test_episodes(model, make_env, seeds, n_envs=2)
+    assert [r["return"] for r in rows_c] == [r["return"] for r in rows_d]
+    assert [r["seed"] for r in rows_a] == [r["seed"] for r in rows_c] == seeds
     assert {r["episode"] for r in traces_a} == {0}
     assert all(key in rows_a[0] for key in METRIC_KEYS)
-    assert rows_a[0]["termination_reason"] in {"success", "collision", "merge_failed", "timeout"}
+    assert rows_c[0]["termination_reason"] in {"success", "collision", "merge_failed", "timeout", "missed_gap",
+                                               "unsafe_merge", "forced_braking"}  # fmt: skip
 
 
 def test_callback_outputs(tmp_path):
@@ -82,7 +95,7 @@ def test_callback_refuses_other_settings(tmp_path):
 
 
 @pytest.mark.parametrize("algo", ["quadq", "td3"])
-@pytest.mark.parametrize("env_id", ["RampMerge-v0", "LaneChange-v0"])
+@pytest.mark.parametrize("env_id", ["RampMerge-v1", "LaneChange-v0"])
 def test_train_py_writes_the_run_files(tmp_path, algo, env_id):
     result = subprocess.run(train_cmd("--algo", algo, "--env", env_id, "-n", "400", "-f", str(tmp_path), "--seed", "0",
                                       "-params", "learning_starts:100", *TINY),
@@ -106,13 +119,13 @@ def test_train_py_writes_the_run_files(tmp_path, algo, env_id):
 
 
 def test_train_py_resumes_a_killed_run(tmp_path):
-    args = ["--algo", "quadq", "--env", "RampMerge-v0", "-n", "1500", "-f", str(tmp_path), "--seed", "0",
+    args = ["--algo", "quadq", "--env", "RampMerge-v1", "-n", "1500", "-f", str(tmp_path), "--seed", "0",
             "-params", "learning_starts:100", "--n-checkpoints", "3", "--checkpoint-episodes", "2"]  # fmt: skip
     process = subprocess.Popen(train_cmd(*args), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 300
     folder = None
     while time.time() < deadline:
-        runs = list((tmp_path / "quadq").glob("RampMerge-v0_*")) if (tmp_path / "quadq").is_dir() else []
+        runs = list((tmp_path / "quadq").glob("RampMerge-v1_*")) if (tmp_path / "quadq").is_dir() else []
         if runs and (read_state(runs[0]) or {}).get("completed") == 1:
             folder = runs[0]
             break
@@ -130,17 +143,17 @@ def test_train_py_resumes_a_killed_run(tmp_path):
     assert list(np.load(folder / "evaluations.npz")["timesteps"]) == [500, 1000, 1500]
     metrics = pd.read_csv(folder / "checkpoint_metrics.csv")
     assert list(metrics["checkpoint"]) == [1, 1, 2, 2, 3, 3]
-    assert list(tmp_path.joinpath("quadq").glob("RampMerge-v0_*")) == [folder], "resumed in the same folder"
+    assert list(tmp_path.joinpath("quadq").glob("RampMerge-v1_*")) == [folder], "resumed in the same folder"
     assert len(list(folder.glob("*.monitor.csv"))) == 2  # the archived part and the resumed part
 
 
 def test_resume_restores_vecnormalize(tmp_path):
     """A run with normalize: the checkpoint's VecNormalize statistics come back on resume."""
-    args = ["--algo", "quadq", "--env", "RampMerge-v0", "-n", "400", "-f", str(tmp_path), "--seed", "0",
+    args = ["--algo", "quadq", "--env", "RampMerge-v1", "-n", "400", "-f", str(tmp_path), "--seed", "0",
             "-params", "learning_starts:100", "normalize:True", *TINY]  # fmt: skip
     result = subprocess.run(train_cmd(*args), capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stderr[-3000:]
-    folder = run_folder(tmp_path, "quadq", "RampMerge-v0")
+    folder = run_folder(tmp_path, "quadq", "RampMerge-v1")
     # As if killed after the first checkpoint: the state file is written last, so this is what a kill leaves.
     state_file = folder / "checkpoints" / "state.json"
     state = json.loads(state_file.read_text())
@@ -155,13 +168,13 @@ def test_resume_restores_vecnormalize(tmp_path):
 
 
 def test_bad_flags(tmp_path):
-    result = subprocess.run(train_cmd("--algo", "quadq", "--env", "RampMerge-v0", "--n-checkpoints", "-1"),
+    result = subprocess.run(train_cmd("--algo", "quadq", "--env", "RampMerge-v1", "--n-checkpoints", "-1"),
                             capture_output=True, text=True, cwd=tmp_path)  # fmt: skip
     assert result.returncode != 0 and "--n-checkpoints must be >= 0" in result.stderr
-    result = subprocess.run(train_cmd("--algo", "quadq", "--env", "RampMerge-v0", "--eval-freq", "100", "-n", "10"),
+    result = subprocess.run(train_cmd("--algo", "quadq", "--env", "RampMerge-v1", "--eval-freq", "100", "-n", "10"),
                             capture_output=True, text=True, cwd=tmp_path)  # fmt: skip
     assert result.returncode != 0 and "--n-checkpoints 0" in result.stderr
-    result = subprocess.run(train_cmd("--algo", "quadq", "--env", "RampMerge-v0", "--resume", str(tmp_path)),
+    result = subprocess.run(train_cmd("--algo", "quadq", "--env", "RampMerge-v1", "--resume", str(tmp_path)),
                             capture_output=True, text=True, cwd=tmp_path)  # fmt: skip
     assert result.returncode != 0 and "no completed checkpoint" in result.stderr
 
@@ -181,7 +194,7 @@ def test_results_table_replaces_the_readme_block(tmp_path):
     from sb3_quadq.results import BEGIN, END, main
 
     log_folder = tmp_path / "logs"
-    result = subprocess.run(train_cmd("--algo", "quadq", "--env", "RampMerge-v0", "-n", "200", "-f", str(log_folder),
+    result = subprocess.run(train_cmd("--algo", "quadq", "--env", "RampMerge-v1", "-n", "200", "-f", str(log_folder),
                                       "--seed", "3", *TINY), capture_output=True, text=True, timeout=600)  # fmt: skip
     assert result.returncode == 0, result.stderr[-3000:]
     readme = tmp_path / "README.md"
@@ -190,12 +203,12 @@ def test_results_table_replaces_the_readme_block(tmp_path):
     text = readme.read_text()
     assert "old" not in text and text.endswith(f"{END}\nafter\n")
     row = next(line for line in text.splitlines() if line.startswith("| quadq |"))
-    assert "| quadq.yml | RampMerge-v0 | 3 | 2/2 | 200 |" in row
+    assert "| quadq.yml | RampMerge-v1 | 3 | 2/2 | 200 |" in row
     # A named block is replaced alone.
     readme.write_text(f"{BEGIN}\nkeep\n{END}\n<!-- results:old:begin -->\nstale\n<!-- results:old:end -->\n")
     main([str(log_folder), "--readme", str(readme), "--block", "old"])
     text = readme.read_text()
-    assert "keep" in text and "stale" not in text and "| quadq.yml | RampMerge-v0 | 3 | 2/2 | 200 |" in text
+    assert "keep" in text and "stale" not in text and "| quadq.yml | RampMerge-v1 | 3 | 2/2 | 200 |" in text
 
 
 class ZeroModel:
@@ -219,7 +232,7 @@ def test_evaluation_rows_say_whether_the_episode_was_commanded(tmp_path):
     assert "commanded" in EPISODE_COLUMNS
     assert commanded_success([r["is_success"] for r in rows], [r["commanded"] for r in rows]) == (0.0, 1)
     assert np.isnan(commanded_success([1.0, 0.0], [np.nan, np.nan])[0])  # unknown (older runs, other envs)
-    rows, _ = run_test_episodes(ZeroModel(), lambda: gym.make("RampMerge-v0"), [7], n_envs=1)
+    rows, _ = run_test_episodes(ZeroModel(), lambda: gym.make("RampMerge-v1"), [7], n_envs=1)
     assert rows[0]["commanded"] == 1.0  # the merge is always asked for
 
 

@@ -18,9 +18,9 @@ from sb3_quadq import compare, report
 from sb3_quadq.evaluation import read_state
 
 ROOT = Path(__file__).resolve().parents[1]
-TINY = ["--envs", "RampMerge-v0", "--seeds", "0", "1", "--n-checkpoints", "2", "--checkpoint-episodes", "3"]
-REPORT_FILES = ["report.html", "report.md", "results.csv", "provenance.json", "figures/RampMerge-v0_curves.png",
-                "figures/RampMerge-v0_fig6.png"]  # fmt: skip
+TINY = ["--envs", "RampMerge-v1", "--seeds", "0", "1", "--n-checkpoints", "2", "--checkpoint-episodes", "3"]
+REPORT_FILES = ["report.html", "report.md", "results.csv", "provenance.json", "figures/RampMerge-v1_curves.png",
+                "figures/RampMerge-v1_fig6.png"]  # fmt: skip
 
 
 def records(out: Path) -> dict[str, dict]:
@@ -51,7 +51,7 @@ def check_report(out: Path, algos: list[str], n_seeds: int = 2, n_checkpoints: i
 
 def test_commands_of_the_ablations(tmp_path):
     settings = compare.Settings(500, 2, 3, {"quadq": str(ROOT / "zoo_configs" / "quadq.yml")}, ["gamma:0.99"])
-    mlp = compare.train_command(compare.Run("quadq-mlp", "RampMerge-v0", 3), tmp_path, settings)
+    mlp = compare.train_command(compare.Run("quadq-mlp", "RampMerge-v1", 3), tmp_path, settings)
     assert mlp[mlp.index("--algo") + 1] == "quadq" and mlp[mlp.index("--seed") + 1] == "3"
     assert mlp[mlp.index("-n") + 1] == "500" and mlp[mlp.index("--num-threads") + 1] == "1"
     params = mlp[mlp.index("-params") + 1 :]
@@ -94,7 +94,7 @@ def test_local_matrix_kill_rerun_and_report(tmp_path):
     out = tmp_path / "report"
     cmd = [sys.executable, "-m", "sb3_quadq.compare", "--algos", "quadq-mlp", "td3", *TINY, "--n-timesteps", "1500",
            "--n-jobs", "2", "--out", str(out)]  # fmt: skip
-    victim = compare.Run("quadq-mlp", "RampMerge-v0", 1)
+    victim = compare.Run("quadq-mlp", "RampMerge-v1", 1)
     proc = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     # Kill the victim's train.py (kill -9) once it has its first checkpoint, before it ends.
     deadline, killed = time.monotonic() + 300, False
@@ -109,7 +109,7 @@ def test_local_matrix_kill_rerun_and_report(tmp_path):
     output = proc.communicate(timeout=600)[0]
     assert killed, output[-3000:]
     assert proc.returncode == 1, output[-3000:]  # one run failed: the command says so, the others finished
-    assert "FAILED: quadq-mlp/RampMerge-v0/seed1" in output and "1 runs not finished" in output
+    assert "FAILED: quadq-mlp/RampMerge-v1/seed1" in output and "1 runs not finished" in output
     first = records(out)
     assert first[str(victim)]["status"] == "failed" and first[str(victim)]["returncode"] == -signal.SIGKILL
     assert all(r["status"] == "done" for name, r in first.items() if name != str(victim))
@@ -125,7 +125,7 @@ def test_local_matrix_kill_rerun_and_report(tmp_path):
     for name, record in first.items():
         if name != str(victim):
             assert second[name] == record  # not rerun
-    config = yaml.load((victim.run_dir(out) / "RampMerge-v0" / "config.yml").read_text(), Loader=yaml.UnsafeLoader)
+    config = yaml.load((victim.run_dir(out) / "RampMerge-v1" / "config.yml").read_text(), Loader=yaml.UnsafeLoader)
     assert dict(config)["policy_kwargs"]["action_net"] == "mlp"  # the ablation really ran with the MLP action network
     check_report(out, ["quadq-mlp", "td3"])
     assert json.loads((out / "provenance.json").read_text())["invocations"][-1]["settings"]["n_timesteps"] == 1500
@@ -174,7 +174,7 @@ def test_ctrl_c_stops_the_trainings_and_starts_no_queued_run_and_kill_9_leaves_n
     out = tmp_path / "report"
     cmd = [sys.executable, "-m", "sb3_quadq.compare", "--algos", "quadq-mlp", "td3", *TINY, "--n-timesteps", "100000",
            "--n-jobs", "1", "--out", str(out)]  # fmt: skip
-    first = compare.Run("quadq-mlp", "RampMerge-v0", 0)
+    first = compare.Run("quadq-mlp", "RampMerge-v1", 0)
     proc = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     pid = wait_for_training(first.log_folder(out), proc)
     proc.send_signal(signal.SIGINT)  # a terminal's Ctrl-C: the trainings run in their own sessions, so only here
@@ -192,7 +192,7 @@ def test_ctrl_c_stops_the_trainings_and_starts_no_queued_run_and_kill_9_leaves_n
 
 
 def test_after_a_ctrl_c_the_next_invocation_in_the_same_process_starts_its_runs(tmp_path):
-    run = compare.Run("td3", "RampMerge-v0", 0)
+    run = compare.Run("td3", "RampMerge-v1", 0)
     settings = compare.Settings(100, 1, 1, {"td3": str(ROOT / "zoo_configs" / "td3.yml")}, [])
     compare._TRAININGS.stop_all()  # as a Ctrl-C does
     try:
@@ -214,7 +214,7 @@ def test_ray_backend(tmp_path):
         ray.shutdown()
     check_report(out, ["quadq-no-pretrain", "ddpg"])
     assert all(r["status"] == "done" and r["attempts"] == 1 for r in records(out).values())
-    config = yaml.load((compare.Run("quadq-no-pretrain", "RampMerge-v0", 0).run_dir(out) / "RampMerge-v0" / "config.yml")
+    config = yaml.load((compare.Run("quadq-no-pretrain", "RampMerge-v1", 0).run_dir(out) / "RampMerge-v1" / "config.yml")
                        .read_text(), Loader=yaml.UnsafeLoader)  # fmt: skip
     assert dict(config)["pretrain_steps"] == 0
 
@@ -227,12 +227,12 @@ def test_report_renders_in_headless_chromium(tmp_path):
     screenshot = tmp_path / "report.png"
     assert report.check_in_chromium(out / "report.html", screenshot) == []
     assert screenshot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and screenshot.stat().st_size > 50_000
-    (out / "figures" / "RampMerge-v0_fig6.png").unlink()  # and the check does see a broken image
+    (out / "figures" / "RampMerge-v1_fig6.png").unlink()  # and the check does see a broken image
     assert any("image did not load" in problem for problem in report.check_in_chromium(out / "report.html"))
 
 
 def test_a_run_still_alive_from_a_killed_invocation_is_not_started_twice(tmp_path):
-    run = compare.Run("td3", "RampMerge-v0", 0)
+    run = compare.Run("td3", "RampMerge-v1", 0)
     folder = run.log_folder(tmp_path)
     folder.mkdir(parents=True)
     sleeper = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)", "sb3_quadq.zoo", str(folder)])

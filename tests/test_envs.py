@@ -1,4 +1,4 @@
-"""Tests of LaneChange-v0 and RampMerge-v0 (issue 3)."""
+"""Tests of LaneChange-v0 and RampMerge-v1 (issue 3); RampMerge-v1's own rules are in test_ramp_merge.py."""
 
 import json
 import os
@@ -17,22 +17,21 @@ from stable_baselines3.common.vec_env import SubprocVecEnv
 import sb3_quadq  # noqa: F401  (registers the envs)
 from sb3_quadq.envs import METRIC_KEYS, LaneChangeEnv, RampMergeEnv
 from sb3_quadq.envs.lane_change import LANE_WIDTH
+from sb3_quadq.envs.reference_policies import PD_GAINS as PD_GAINS_BY_ENV
+from sb3_quadq.envs.reference_policies import pd_action as reference_pd_action
 from sb3_quadq.envs.rewards import LANE_CHANGE_WEIGHTS, RAMP_MERGE_WEIGHTS, lane_change_reward, ramp_merge_reward
 from sb3_quadq.envs.traffic import TrafficVehicle
 
-ENV_IDS = ["LaneChange-v0", "RampMerge-v0"]
+ENV_IDS = ["LaneChange-v0", "RampMerge-v1"]
 KMH = 1 / 3.6
 
-# PD controllers on control_error (gains from a pole placement on the linearised dynamics). LaneChange-v0's second
-# channel is the lateral speed error v·sin(heading error) [m/s]: 0.128 and 0.24 are the heading gains 3.2 and 6.0 of
-# the controller on the raw heading error [rad] divided by 25 m/s (the same controller at that speed).
-PD_GAINS = {"LaneChange-v0": (0.36, 0.4, 0.128, 0.24), "RampMerge-v0": (1.0, 3.0, 0.3, 0.0)}
+# The scripted PD controllers on control_error (gains and why: sb3_quadq/envs/reference_policies.py).
+PD_GAINS = {env_id: PD_GAINS_BY_ENV[LaneChangeEnv if env_id.startswith("LaneChange") else RampMergeEnv]
+            for env_id in (*ENV_IDS, "RampMerge-v0")}  # fmt: skip
 
 
 def pd_action(env_id: str, obs: dict) -> np.ndarray:
-    kp0, kd0, kp1, kd1 = PD_GAINS[env_id]
-    e, r = obs["control_error"], obs["control_error_rate"]
-    return np.array([kp0 * e[0] + kd0 * r[0] + kp1 * e[1] + kd1 * r[1]], dtype=np.float32)
+    return reference_pd_action(obs, PD_GAINS[env_id])
 
 
 def run_episode(env, policy, seed):
@@ -65,7 +64,7 @@ def test_spaces_and_physical_actions(env_id):
     assert obs["observation"].shape == (len(env.unwrapped.FEATURES),)
     space = env.action_space
     assert space.dtype == np.float32 and space.shape == (1,)
-    if env_id == "RampMerge-v0":
+    if env_id == "RampMerge-v1":
         assert space.low[0] == pytest.approx(-4.5) and space.high[0] == pytest.approx(2.5)
     else:
         assert space.low[0] == -space.high[0] > -np.inf
@@ -94,7 +93,8 @@ def test_info_contract(env_id):
             assert isinstance(info[key], float)
     last = infos[-1]
     assert isinstance(last["is_success"], bool) and isinstance(last["crashed"], bool)
-    assert last["termination_reason"] in {"success", "collision", "offroad", "merge_failed", "timeout"}
+    assert last["termination_reason"] in {"success", "collision", "offroad", "merge_failed", "timeout", "missed_gap",
+                                          "unsafe_merge", "forced_braking"}  # fmt: skip
     for key in METRIC_KEYS:
         assert isinstance(last[key], float)
     assert last["is_success"] and last["termination_reason"] == "success"
@@ -125,7 +125,8 @@ def test_lane_change_reward_is_table1():
             break
 
 
-def test_ramp_merge_reward_is_table1():
+def test_ramp_merge_v0_reward_is_table1():
+    """Table 1 as written (RampMerge-v0); v1's f_s1 on the distance from the slot: test_ramp_merge.py."""
     env = gym.make("RampMerge-v0")
     obs, _ = env.reset(seed=2)
     u = env.unwrapped
@@ -258,7 +259,7 @@ def test_task_specific_bad_configs():
     with pytest.raises(ValueError, match="command_direction"):
         gym.make("LaneChange-v0", config={"command_direction": "up"})
     with pytest.raises(ValueError, match="acceleration_range"):
-        gym.make("RampMerge-v0", config={"acceleration_range": [1.0, 2.0]})
+        gym.make("RampMerge-v1", config={"acceleration_range": [1.0, 2.0]})
     with pytest.raises(ValueError, match="merge_failed_penalty"):
         gym.make("LaneChange-v0", config={"merge_failed_penalty": -1.0})
 
@@ -314,7 +315,7 @@ def test_quadq_runs(env_id):
     model.learn(300)
 
 
-@pytest.mark.parametrize("env_id", ["sb3_quadq:RampMerge-v0", "sb3_quadq:LaneChange-v0"])
+@pytest.mark.parametrize("env_id", ["sb3_quadq:RampMerge-v1", "sb3_quadq:LaneChange-v0"])
 def test_subproc_vec_env_makes_env_by_id(env_id):
     # Fresh worker processes import the package named before the colon, which registers the ids.
     vec_env = make_vec_env(env_id, n_envs=2, vec_env_cls=SubprocVecEnv, seed=0)
@@ -332,4 +333,4 @@ def test_double_import_does_not_reregister():
 
     importlib.reload(envs)
     assert gym.spec("LaneChange-v0").entry_point == "sb3_quadq.envs.lane_change:LaneChangeEnv"
-    assert isinstance(gym.make("RampMerge-v0").unwrapped, RampMergeEnv)
+    assert isinstance(gym.make("RampMerge-v1").unwrapped, RampMergeEnv)

@@ -21,9 +21,9 @@ from sb3_quadq.envs.rewards import RAMP_MERGE_WEIGHTS
 
 ROOT = Path(__file__).resolve().parents[1]
 POSTGRES_ENV = "SB3_QUADQ_TEST_POSTGRES_URL"
-# The committed RampMerge-v0 entry, sized for a few hundred steps (no pre-training, learning from step 100).
+# The committed RampMerge-v1 entry, sized for a few hundred steps (no pre-training, learning from step 100).
 TINY_CONFIG = {
-    "RampMerge-v0": dict(
+    "RampMerge-v1": dict(
         n_timesteps=200,
         policy="QuadQPolicy",
         learning_rate=1e-3,
@@ -45,7 +45,7 @@ def conf_file(tmp_path):
 
 
 def tiny_args(conf_file: Path, out: Path, storage: str, study_name: str, n_trials: int, *extra: str) -> list[str]:
-    return ["--env", "RampMerge-v0", "--algo", "quadq", "--n-trials", str(n_trials), "--n-timesteps", "200",
+    return ["--env", "RampMerge-v1", "--algo", "quadq", "--n-trials", str(n_trials), "--n-timesteps", "200",
             "--storage", storage, "--study-name", study_name, "--out", str(out), "--conf-file", str(conf_file),
             "--n-checkpoints", "2", "--checkpoint-episodes", "2", "--checkpoint-envs", "2", *extra]  # fmt: skip
 
@@ -62,7 +62,7 @@ def sqlite(tmp_path: Path) -> str:
 
 
 def test_default_ranges_are_a_decade_around_the_paper():
-    assert tune_rewards.paper_weights("RampMerge-v0") == RAMP_MERGE_WEIGHTS
+    assert tune_rewards.paper_weights("RampMerge-v1") == RAMP_MERGE_WEIGHTS
     ranges = tune_rewards.default_ranges("LaneChange-v0")
     assert ranges["yaw_rate"] == pytest.approx((0.2, 20.0))
     assert set(ranges) == {"lateral_deviation", "action", "yaw_rate", "time"}
@@ -152,15 +152,15 @@ def test_sqlite_study_end_to_end(tmp_path, conf_file):
     png = (out / "pareto_front.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20_000
     snippet = yaml.safe_load((out / "config_trial_0.yml").read_text())
-    assert snippet["RampMerge-v0"]["env_kwargs"]["config"]["reward_weights"] == pytest.approx(RAMP_MERGE_WEIGHTS)
+    assert snippet["RampMerge-v1"]["env_kwargs"]["config"]["reward_weights"] == pytest.approx(RAMP_MERGE_WEIGHTS)
 
     # The knee point's snippet, written by the first run, trains unchanged through train.py --conf-file.
     knee_config = out / f"config_trial_{knee}.yml"
-    result = subprocess.run([sys.executable, str(ROOT / "train.py"), "--algo", "quadq", "--env", "RampMerge-v0",
+    result = subprocess.run([sys.executable, str(ROOT / "train.py"), "--algo", "quadq", "--env", "RampMerge-v1",
                              "--conf-file", str(knee_config), "-n", "200", "--n-checkpoints", "0", "--eval-freq", "-1",
                              "-f", str(tmp_path / "logs")], capture_output=True, text=True, timeout=600)  # fmt: skip
     assert result.returncode == 0, result.stderr[-3000:]
-    run_config = dict(yaml.load(next((tmp_path / "logs").glob("quadq/RampMerge-v0_*/RampMerge-v0/config.yml")).read_text(),
+    run_config = dict(yaml.load(next((tmp_path / "logs").glob("quadq/RampMerge-v1_*/RampMerge-v1/config.yml")).read_text(),
                                 Loader=yaml.UnsafeLoader))  # fmt: skip
     assert run_config["env_kwargs"]["config"]["reward_weights"] == pytest.approx(study.trials[knee].params)
 
