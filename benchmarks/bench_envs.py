@@ -1,8 +1,9 @@
 """Steps per second of LaneChange-v0 and RampMerge-v1 against highway-env's merge-v0, in one run.
 
 merge-v0 is configured as the issue asks: a continuous longitudinal action and simulation_frequency =
-policy_frequency = 10 Hz. Every env gets random actions from its own seeded action space; episodes restart on
-termination (reset time is included). Runs are interleaved, and the median over repeats is printed.
+policy_frequency = 10 Hz. LaneChange-v0 is also timed with its optional curve (``CURVE_CONFIG``). Every env gets
+random actions from its own seeded action space; episodes restart on termination (reset time is included). Runs are
+interleaved, and the median over repeats is printed.
 
 Usage: ``python benchmarks/bench_envs.py [--steps 2000] [--repeats 3]``
 """
@@ -23,6 +24,8 @@ MERGE_V0_CONFIG = {
     "simulation_frequency": 10,
     "policy_frequency": 10,
 }
+# LaneChange-v0 with a curve: 200 m of arc of radius 200 m from 100 m on (the lane change happens on it).
+CURVE_CONFIG = {"curve_radius": 200.0, "curve_start": 100.0, "curve_length": 200.0}
 
 
 def steps_per_second(env_id: str, config: dict | None, steps: int, seed: int) -> float:
@@ -47,6 +50,7 @@ def main() -> None:
     args = parser.parse_args()
 
     envs = {"merge-v0 (10/10 Hz, continuous)": ("merge-v0", MERGE_V0_CONFIG), "LaneChange-v0": ("LaneChange-v0", None)}
+    envs["LaneChange-v0 (curved, R = 200 m)"] = ("LaneChange-v0", CURVE_CONFIG)
     envs["RampMerge-v1"] = ("RampMerge-v1", None)
     results: dict[str, list[float]] = {name: [] for name in envs}
     for repeat in range(args.repeats):

@@ -106,10 +106,11 @@ class DrivingTaskEnv(AbstractEnv):
         """Agent step interval Δt [s]."""
         return 1.0 / self.config["policy_frequency"]
 
-    def _make_spawner(self, entry_lanes: list, exit_x: float) -> TrafficSpawner:
+    def _make_spawner(self, entry_lanes: list, exit_x: float, progress=None) -> TrafficSpawner:
         return TrafficSpawner(
             entry_lanes=entry_lanes,
             exit_x=exit_x,
+            progress=progress,
             departure_interval=tuple(self.config["departure_interval"]),
             initial_speed=tuple(v * KMH for v in self.config["initial_speed_kmh"]),
             desired_speed=tuple(v * KMH for v in self.config["desired_speed_kmh"]),
@@ -166,10 +167,11 @@ class DrivingTaskEnv(AbstractEnv):
     # -------------------------------------------------------------------------------------------------- info
     def _info(self, obs: dict, action: np.ndarray | None = None) -> dict:
         ego = self.vehicle
+        x, y = self._road_position(ego)
         return {
             "reward_terms": dict(self._last_terms),
-            "ego_x": float(ego.position[0]),
-            "ego_lateral": float(-(ego.position[1] - self.start_lateral_y)),  # highway-env's y grows to the right
+            "ego_x": float(x),
+            "ego_lateral": float(-(y - self.start_lateral_y)),  # highway-env's y grows to the right
             "ego_speed": float(ego.speed),
             "ego_long_acc": float(self._last["long_acc"]),
             "ego_yaw_rate": float(self._last["yaw_rate"]),
@@ -236,7 +238,11 @@ class DrivingTaskEnv(AbstractEnv):
     def _record_gaps(self) -> None:
         raise NotImplementedError
 
+    def _road_position(self, vehicle) -> tuple[float, float]:
+        """(distance along the road, lateral position, right positive) [m]: world x, y unless the road curves."""
+        return vehicle.position[0], vehicle.position[1]
+
     def _record_pair_gap(self, front, rear) -> None:
         """Record the bumper gap and closing speed between ``front`` and ``rear`` (one of them the ego)."""
-        gap = front.position[0] - rear.position[0] - (front.LENGTH + rear.LENGTH) / 2
+        gap = self._road_position(front)[0] - self._road_position(rear)[0] - (front.LENGTH + rear.LENGTH) / 2
         self.metrics.record_gap(gap, getattr(rear, "speed", 0.0) - getattr(front, "speed", 0.0))

@@ -1,7 +1,17 @@
 """``LaneChange-v0``: the paper's lane-change task (§4.1, §5.1), learned lateral control.
 
 Road: a straight one-way segment, ``road_length`` = 350 m, ``lanes_count`` = 3 lanes of 4 m (one carriageway is
-enough for the dynamics; the opposite one would only be scenery). The ego starts in the middle lane near the
+enough for the dynamics; the opposite one would only be scenery). Optionally the segment has one circular curve
+between two straight parts (highway-env ``CircularLane``s, concentric, so the lanes stay 4 m apart):
+``curve_radius`` [m] (``None`` or 0, the default: straight; else at least 100 m) is the radius of the start-lane
+centre line, ``curve_direction`` (``"left"``, the default, or ``"right"``) the way it turns, ``curve_start`` [m]
+(default 100) where it begins and ``curve_length`` [m] (default 200) its arc length, both measured along the start
+lane (the arc may turn by at most 90°, and at least 10 m of straight road follow it). All longitudinal distances
+(``road_length``, ``ego_start``, ``command_distance``, ...) are then measured along the start-lane centre, the
+lateral position from it (radially on the curve), and the heading relative to the lane; ``info["ego_x"]`` and
+``info["ego_lateral"]`` are those road coordinates. The ``curvature`` feature is the curvature of the ego's lane.
+Its yaw rate on the curve, v/R, also enters the Table 1 yaw-rate penalty and the yaw-rate and lateral-acceleration
+metrics: they are those of the vehicle, not of the manoeuvre. The ego starts in the middle lane near the
 upstream end; after ``command_distance`` = 150 m the decision module commands a change to the left or the right
 lane, choosing at random among the feasible sides (``command_direction`` can force one). A side is feasible (MOBIL's
 safety criterion) when the bumper gaps to its leader and lagger are at least ``command_min_gap`` and neither the
@@ -44,18 +54,21 @@ from __future__ import annotations
 from typing import ClassVar
 
 import numpy as np
+from highway_env.road.lane import CircularLane, LineType, StraightLane
 from highway_env.road.road import RoadNetwork
 
 from sb3_quadq.envs.base import DrivingTaskEnv
 from sb3_quadq.envs.config import Key, weights_key
 from sb3_quadq.envs.observation import VEHICLE_FEATURES, vehicle_slot
 from sb3_quadq.envs.rewards import LANE_CHANGE_WEIGHTS, lane_change_reward
-from sb3_quadq.envs.road import FastRoad
+from sb3_quadq.envs.road import FastRoad, LaneChain
 from sb3_quadq.envs.traffic import KMH
 from sb3_quadq.envs.vehicles import YawAccelerationAction, YawControlledVehicle
 
 LANE_WIDTH = 4.0
 SPEED_LIMIT = 40.0  # [m/s]: above the 120 km/h desired speeds (lanes clip target speeds to their limit)
+# [m] smallest curve radius: at 33 m/s (120 km/h) the curve alone then takes 0.33 of the 0.5 rad/s yaw-rate bound
+MIN_CURVE_RADIUS = 100.0
 
 _SLOTS = ("current_front", "current_rear", "left_front", "left_rear", "right_front", "right_rear")
 
@@ -80,7 +93,7 @@ class LaneChangeEnv(DrivingTaskEnv):
         ("target_offset", LANE_WIDTH, "target-lane centre minus ego lateral position, left positive [m]"),
         ("to_command", 150.0, "distance left to the command point, 0 after it [m]"),
         ("to_road_end", 200.0, "distance left to the end of the segment [m]"),
-        ("curvature", 0.01, "road curvature at the ego, left positive [1/m] (0 on this straight segment)"),
+        ("curvature", 0.01, "curvature of the ego's lane, left positive [1/m] (0 on straight parts)"),
         ("left_lane", 1.0, "1 if there is a lane left of the ego's lane"),
         ("right_lane", 1.0, "1 if there is a lane right of the ego's lane"),
         *(
@@ -91,6 +104,7 @@ class LaneChangeEnv(DrivingTaskEnv):
     )
     CONTROL_ERROR_CHANNELS = ("lateral_offset_right [m]", "lateral_speed_error [m/s] (or heading_error [rad])")
     JERK_AXIS = "lateral"
+    _chain: LaneChain | None = None  # the start lane's lane chain on a curved road (its coordinate is the road's)
     TASK_SCHEMA: ClassVar[dict] = {
         "lanes_count": Key("int", 3, 7),
         "road_length": Key("float", 200.0, 2000.0),
@@ -103,6 +117,10 @@ class LaneChangeEnv(DrivingTaskEnv):
         "max_yaw_acceleration": Key("float", 0.01, 10.0),
         "max_yaw_rate": Key("float", 0.01, 2.0),
         "control_error_heading": Key("choice", choices=("lateral_speed", "angle")),
+        "curve_radius": Key("float_or_none", 0.0, 1e5),
+        "curve_direction": Key("choice", choices=("left", "right")),
+        "curve_start": Key("float", 10.0, 2000.0),
+        "curve_length": Key("float", 1.0, 2000.0),
         "success_lateral_tolerance": Key("float", 0.01, 2.0),
         "success_heading_tolerance": Key("float", 0.001, 0.5),
         "settle_time": Key("float", 0.0, 10.0),
@@ -128,6 +146,10 @@ class LaneChangeEnv(DrivingTaskEnv):
                 "max_yaw_acceleration": 1.0,  # [rad/s²] action bound
                 "max_yaw_rate": 0.5,  # [rad/s]
                 "control_error_heading": "lateral_speed",  # heading channel of the control error (module docstring)
+                "curve_radius": None,  # [m] start-lane centre; None or 0: straight road
+                "curve_direction": "left",
+                "curve_start": 100.0,  # [m] along the start lane
+                "curve_length": 200.0,  # [m] arc length along the start lane
                 "success_lateral_tolerance": 0.25,  # [m]
                 "success_heading_tolerance": 0.03,  # [rad]
                 "settle_time": 1.0,  # [s]
@@ -151,6 +173,29 @@ class LaneChangeEnv(DrivingTaskEnv):
                 f"'road_length', got {config['ego_start']} + {config['command_distance']}, "
                 f"{config['command_latest_distance']} and {config['road_length']}"
             )
+        radius = config["curve_radius"]
+        if not radius:
+            return
+        if radius < MIN_CURVE_RADIUS:
+            raise ValueError(
+                f"Invalid config value for 'curve_radius': {radius!r}; allowed: None or 0 (straight road) or a number "
+                f"in [{MIN_CURVE_RADIUS}, 100000.0]"
+            )
+        if config["curve_start"] < config["ego_start"]:
+            raise ValueError(
+                "Invalid config: 'curve_start' must not be before 'ego_start' (the ego starts on the straight part), got "
+                f"{config['curve_start']} and {config['ego_start']}"
+            )
+        if config["curve_start"] + config["curve_length"] > config["road_length"] - 10.0:
+            raise ValueError(
+                "Invalid config: 'curve_start' + 'curve_length' must leave at least 10 m of straight road before "
+                f"'road_length', got {config['curve_start']} + {config['curve_length']} and {config['road_length']}"
+            )
+        if config["curve_length"] / radius > np.pi / 2 + 1e-9:
+            raise ValueError(
+                "Invalid config: 'curve_length' / 'curve_radius' (the angle the curve turns) must be at most pi/2, got "
+                f"{config['curve_length']} / {radius}"
+            )
 
     def _make_action_type(self) -> YawAccelerationAction:
         return YawAccelerationAction(self, self.config["max_yaw_acceleration"], self.config["max_yaw_rate"])
@@ -164,11 +209,54 @@ class LaneChangeEnv(DrivingTaskEnv):
         """World y of the centre line of lane ``lane_id`` [m] (lane 0 is the leftmost)."""
         return lane_id * LANE_WIDTH
 
+    def _network(self) -> RoadNetwork:
+        """The straight segment a→b, or with a curve: straight a→b, circular b→c, straight c→d."""
+        n, length = self.config["lanes_count"], self.config["road_length"]
+        if not self.config["curve_radius"]:
+            return RoadNetwork.straight_road_network(
+                n, start=0.0, length=length, speed_limit=SPEED_LIMIT, nodes_str=("a", "b")
+            )
+        radius, start, arc = self.config["curve_radius"], self.config["curve_start"], self.config["curve_length"]
+        right = self.config["curve_direction"] == "right"  # highway-env: y grows to the right, so does the heading
+        sign = 1.0 if right else -1.0
+        angle = arc / radius
+        y_ref = self.lane_center_y(self.start_lane)
+        center = np.array([start, y_ref + sign * radius])
+        phase = -sign * np.pi / 2  # the point of the circle straight across from the centre at the curve start
+        exit_direction = np.array([np.cos(sign * angle), np.sin(sign * angle)])
+        network = RoadNetwork()
+        for i in range(n):
+            y = self.lane_center_y(i)
+            lines = [
+                LineType.CONTINUOUS_LINE if i == 0 else LineType.STRIPED,
+                LineType.CONTINUOUS_LINE if i == n - 1 else LineType.NONE,
+            ]  # as highway-env's straight_road_network
+            network.add_lane("a", "b", StraightLane([0.0, y], [start, y], line_types=lines, speed_limit=SPEED_LIMIT))
+            lane_radius = radius - sign * (y - y_ref)  # concentric: lanes on the inside have the smaller radius
+            # A CONTINUOUS_LINE is drawn as one straight segment from the lane's start to its end: draw the arc's edges
+            # as CONTINUOUS (a curve of short segments).
+            curve_lines = [LineType.CONTINUOUS if t == LineType.CONTINUOUS_LINE else t for t in lines]
+            curve = CircularLane(center, lane_radius, phase, phase + sign * angle, clockwise=right, line_types=curve_lines,
+                                 speed_limit=SPEED_LIMIT)  # fmt: skip
+            network.add_lane("b", "c", curve)
+            end = curve.position(curve.length, 0.0)
+            exit_end = end + (length - start - arc) * exit_direction
+            network.add_lane("c", "d", StraightLane(end, exit_end, line_types=lines, speed_limit=SPEED_LIMIT))
+        return network
+
     def _reset(self) -> None:
         n, length = self.config["lanes_count"], self.config["road_length"]
-        network = RoadNetwork.straight_road_network(n, start=0.0, length=length, speed_limit=SPEED_LIMIT, nodes_str=("a", "b"))
+        network = self._network()
         self.road = FastRoad(network, self.np_random, record_history=self.config["show_trajectories"])
-        self.spawner = self._make_spawner([("a", "b", i) for i in range(n)], exit_x=length)
+        self._chain = self.road.chains[self.road.chain_of[("a", "b", self.start_lane)]] if self.road.chains else None
+        self._segments = {}
+        progress = None
+        if self._chain is not None:
+            # Exit test on the last straight, one projection (monotonic along the road for curves up to 90°).
+            exit_lane, offset = self._chain.lanes[-1], self._chain.offsets[-1]
+            (x0, y0), (dx, dy) = (float(v) for v in exit_lane.start), (float(v) for v in exit_lane.direction)
+            progress = lambda position: offset + (position[0] - x0) * dx + (position[1] - y0) * dy  # noqa: E731
+        self.spawner = self._make_spawner([("a", "b", i) for i in range(n)], exit_x=length, progress=progress)
         x0 = self.config["ego_start"]
         self.spawner.populate(self.road, self.np_random, reserved={self.start_lane: [x0]})
         lane = network.get_lane(("a", "b", self.start_lane))
@@ -195,11 +283,13 @@ class LaneChangeEnv(DrivingTaskEnv):
         ego = self.vehicle
         front, rear = self.road.neighbour_vehicles(ego, ("a", "b", lane_id))
         min_gap, safe_decel = self.config["command_min_gap"], self.config["command_safe_decel"]
-        front_unsafe = front is not None and (
-            front.position[0] - ego.position[0] - ego.LENGTH < min_gap or ego.idm_acceleration_behind(front) < -safe_decel
-        )
+        x_ego = self._road_position(ego)[0]
+        front_unsafe = False
+        if front is not None:
+            distance = self._road_position(front)[0] - x_ego
+            front_unsafe = distance - ego.LENGTH < min_gap or ego.idm_acceleration_behind(front, distance) < -safe_decel
         rear_unsafe = rear is not None and (
-            ego.position[0] - rear.position[0] - ego.LENGTH < min_gap or rear.acceleration(rear, ego) < -safe_decel
+            x_ego - self._road_position(rear)[0] - ego.LENGTH < min_gap or rear.acceleration(rear, ego) < -safe_decel
         )
         return not (front_unsafe or rear_unsafe)
 
@@ -219,13 +309,14 @@ class LaneChangeEnv(DrivingTaskEnv):
 
     def _update_task(self) -> None:
         ego = self.vehicle
+        x, y = self._road_position(ego)
         latest_x = self.config["road_length"] - self.config["command_latest_distance"]
-        if self.command == 0 and self.command_x <= ego.position[0] <= latest_x:
+        if self.command == 0 and self.command_x <= x <= latest_x:
             self._issue_command()
         if self.command != 0 and self.road.ego_intent is not None and ego.lane_index[2] == self.target_lane:
             self.road.ego_intent = None  # in the lane: the followers' own IDM takes over
         inside = (
-            abs(self.lane_center_y(self.target_lane) - ego.position[1]) <= self.config["success_lateral_tolerance"]
+            abs(self.lane_center_y(self.target_lane) - y) <= self.config["success_lateral_tolerance"]
             and abs(self.heading_error()) <= self.config["success_heading_tolerance"]
         )
         if not inside:
@@ -237,9 +328,50 @@ class LaneChangeEnv(DrivingTaskEnv):
             self.settled = True
             self.metrics.completion_time = self.settle_start - self.command_time
 
+    # ----------------------------------------------------------------------------------------- road frame
+    def _segment(self, vehicle) -> tuple[int, float, float]:
+        """The start lane's chain segment at ``vehicle`` and its local coordinates there (curved road; once a frame)."""
+        x, y = float(vehicle.position[0]), float(vehicle.position[1])
+        cached = self._segments.get(id(vehicle))
+        if cached is None or cached[0] != (x, y):
+            cached = ((x, y), self._chain.segment(vehicle.position))
+            self._segments[id(vehicle)] = cached
+        return cached[1]
+
+    def _road_position(self, vehicle) -> tuple[float, float]:
+        """(distance along the start-lane centre, lateral position, right positive, with lane 0 at 0) [m].
+
+        On the straight road these are the world x and y; on the curved one the arc length along the start lane and
+        the radial offset from it, as if the road were straightened.
+        """
+        if self._chain is None:
+            return vehicle.position[0], vehicle.position[1]
+        k, s, lat = self._segment(vehicle)
+        return s + self._chain.offsets[k], self.start_lateral_y + lat
+
+    def _relative_heading(self) -> tuple[float, float]:
+        """Ego heading relative to the road [rad] (right positive) and the road's curvature at the ego [1/m] (right
+        positive: the rate at which the road heading turns per metre travelled there)."""
+        ego = self.vehicle
+        if self._chain is None:
+            return ego.heading, 0.0
+        k, s, lat = self._segment(ego)
+        lane = self._chain.lanes[k]
+        relative = ego.heading - lane.heading_at(s)
+        relative = float(np.arctan2(np.sin(relative), np.cos(relative)))
+        if not isinstance(lane, CircularLane):
+            return relative, 0.0
+        # Radius through the ego's position, not the lane's: ψ_road turns by ds/r as the ego moves by ds.
+        return relative, lane.direction / (lane.radius - lat * lane.direction)
+
+    def lane_curvature(self) -> float:
+        """Curvature of the ego's lane [1/m], left positive (0 on straight lanes)."""
+        lane = self.vehicle.lane
+        return -lane.direction / lane.radius if isinstance(lane, CircularLane) else 0.0
+
     def heading_error(self) -> float:
-        """Road heading minus ego heading [rad], wrapped to (-π, π] (the road heading is 0)."""
-        heading = self.vehicle.heading
+        """Road heading minus ego heading [rad], wrapped to (-π, π] (the road heading is 0 on straight parts)."""
+        heading = self._relative_heading()[0]
         return -float(np.arctan2(np.sin(heading), np.cos(heading)))
 
     def control_error(self) -> tuple[np.ndarray, np.ndarray]:
@@ -250,11 +382,14 @@ class LaneChangeEnv(DrivingTaskEnv):
         (rightward) yaw acceleration.
         """
         ego = self.vehicle
-        lateral_error = self.lane_center_y(self.target_lane) - ego.position[1]
+        lateral_error = self.lane_center_y(self.target_lane) - self._road_position(ego)[1]
         heading_error = self.heading_error()
+        relative_heading, curvature = self._relative_heading()
         beta = np.arctan(0.5 * np.tan(ego.action["steering"]))
-        lateral_rate = -ego.speed * np.sin(ego.heading + beta)
+        lateral_rate = -ego.speed * np.sin(relative_heading + beta)  # Frenet: ḋ = v sin(ψ - ψ_road + β)
         heading_rate = -ego.yaw_rate
+        if curvature:
+            heading_rate += ego.speed * np.cos(relative_heading + beta) * curvature  # the road turns under the ego
         if self.config["control_error_heading"] == "lateral_speed":
             # d/dt [v sin h] = v' sin h + v cos h h', with h' = -ω and v' the acceleration over the last step.
             speed = ego.speed
@@ -265,7 +400,7 @@ class LaneChangeEnv(DrivingTaskEnv):
     def _reward_terms(self) -> dict[str, float]:
         ego = self.vehicle
         return self.table1_reward(
-            lateral_deviation=ego.position[1] - self.lane_center_y(self.target_lane),
+            lateral_deviation=self._road_position(ego)[1] - self.lane_center_y(self.target_lane),
             yaw_acceleration=self.action_type.last_action,
             yaw_rate=ego.yaw_rate,
             dt=self.dt,
@@ -279,14 +414,15 @@ class LaneChangeEnv(DrivingTaskEnv):
 
     def _termination(self) -> tuple[bool, bool, str]:
         ego = self.vehicle
+        x, y = self._road_position(ego)
         half_road = LANE_WIDTH / 2
         if ego.crashed:
             return True, False, "collision"
-        if not -half_road <= ego.position[1] <= self.lane_center_y(self.config["lanes_count"] - 1) + half_road:
+        if not -half_road <= y <= self.lane_center_y(self.config["lanes_count"] - 1) + half_road:
             return True, False, "offroad"
         if self.settled:
             return True, False, "success"
-        if ego.position[0] + ego.LENGTH / 2 >= self.config["road_length"]:
+        if x + ego.LENGTH / 2 >= self.config["road_length"]:
             if self.command == 0 and self.time - self.settle_start >= self.config["settle_time"] - 1e-9:
                 return True, False, "success"  # no command could be issued in time: the lane was kept
             return True, False, "timeout"
@@ -304,29 +440,31 @@ class LaneChangeEnv(DrivingTaskEnv):
     def observation_vector(self) -> np.ndarray:
         ego, n = self.vehicle, self.config["lanes_count"]
         lane_id = ego.lane_index[2]
-        lateral = -(ego.position[1] - self.start_lateral_y)
+        x, y = self._road_position(ego)
+        lateral = -(y - self.start_lateral_y)
         values = [
             ego.speed,
             self._last["long_acc"],
             lateral,
-            -ego.heading,
+            -self._relative_heading()[0],
             -ego.yaw_rate,
             -self.action_type.last_action,
             self.command,
-            -(self.lane_center_y(self.target_lane) - ego.position[1]),
-            max(self.command_x - ego.position[0], 0.0) if self.command == 0 else 0.0,
-            self.config["road_length"] - ego.position[0],
-            0.0,
+            -(self.lane_center_y(self.target_lane) - y),
+            max(self.command_x - x, 0.0) if self.command == 0 else 0.0,
+            self.config["road_length"] - x,
+            self.lane_curvature(),
             float(lane_id > 0),
             float(lane_id < n - 1),
         ]
         features = [v / scale for v, (_, scale, _) in zip(values, self.FEATURES, strict=False)]
+        frame = self._road_position if self._chain is not None else None
         for side in (lane_id, lane_id - 1, lane_id + 1):
             if 0 <= side < n:
                 front, rear = self.road.neighbour_vehicles(ego, ("a", "b", side))
             else:
                 front = rear = None
-            features += vehicle_slot(ego, front, 100.0) + vehicle_slot(ego, rear, -100.0)
+            features += vehicle_slot(ego, front, 100.0, frame) + vehicle_slot(ego, rear, -100.0, frame)
         return np.array(features)
 
     def _record_gaps(self) -> None:
@@ -335,5 +473,7 @@ class LaneChangeEnv(DrivingTaskEnv):
         for lane_id in lanes:
             front, rear = self.road.neighbour_vehicles(ego, ("a", "b", lane_id))
             for a, b in ((front, ego), (ego, rear)):
-                if a is not None and b is not None and a.position[0] - b.position[0] >= (a.LENGTH + b.LENGTH) / 2:
+                if a is None or b is None:
+                    continue
+                if self._road_position(a)[0] - self._road_position(b)[0] >= (a.LENGTH + b.LENGTH) / 2:
                     self._record_pair_gap(a, b)

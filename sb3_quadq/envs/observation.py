@@ -11,6 +11,7 @@ Every env returns a ``spaces.Dict``:
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -32,13 +33,28 @@ VEHICLE_FEATURES = (
 )
 
 
-def vehicle_slot(ego, other, absent_dx: float) -> list[float]:
-    """Scaled :data:`VEHICLE_FEATURES` of ``other`` seen from ``ego`` (``absent_dx`` [m] if there is none)."""
+#: Vehicle -> its (distance along the road, lateral position, right positive) [m].
+RoadFrame = Callable[[object], tuple[float, float]]
+
+
+def vehicle_slot(ego, other, absent_dx: float, frame: RoadFrame | None = None) -> list[float]:
+    """Scaled :data:`VEHICLE_FEATURES` of ``other`` seen from ``ego`` (``absent_dx`` [m] if there is none).
+
+    :param ego: the ego vehicle
+    :param other: the other vehicle, or ``None``
+    :param absent_dx: dx of an empty slot [m]
+    :param frame: maps a vehicle to its (distance along the road, lateral position, right positive) [m] on a
+        curved road (default: world x, y)
+    """
     if other is None:
         return [0.0, absent_dx / VEHICLE_FEATURES[1][1], 0.0, 0.0]
-    dx = other.position[0] - ego.position[0]
+    if frame is None:
+        (x_other, y_other), (x_ego, y_ego) = other.position, ego.position
+    else:
+        (x_other, y_other), (x_ego, y_ego) = frame(other), frame(ego)
+    dx = x_other - x_ego
     dv = getattr(other, "speed", 0.0) - ego.speed
-    dy = -(other.position[1] - ego.position[1])  # highway-env's y grows to the right
+    dy = -(y_other - y_ego)  # highway-env's y grows to the right
     return [1.0, dx / VEHICLE_FEATURES[1][1], dv / VEHICLE_FEATURES[2][1], dy / VEHICLE_FEATURES[3][1]]
 
 

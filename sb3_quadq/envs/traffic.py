@@ -11,6 +11,7 @@ Profiles are applied as instance attributes, so no class attribute of highway-en
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -101,7 +102,7 @@ class TrafficVehicle(FastLaneMixin, IDMVehicle):
         super().act()
         if self.will_yield and self.road.ego_intent is not None:
             ego, target_lane = self.road.ego_intent
-            same_line = self.road.line_of.get(tuple(target_lane)) == self.road.line_of.get(tuple(self.lane_index))
+            same_line = self.road.lane_group(target_lane) == self.road.lane_group(self.lane_index)
             if same_line and self.lane_distance_to(ego) > 0:
                 front, _ = self.road.neighbour_vehicles(self, self.lane_index)
                 if front is None or self.lane_distance_to(front) > self.lane_distance_to(ego):
@@ -133,12 +134,14 @@ class TrafficSpawner:
     age, kept behind its leader at a safe gap), so no warm-up simulation is needed.
 
     :param entry_lanes: lane index at the upstream end of each traffic lane (lane id = position in the list)
-    :param exit_x: vehicles whose coordinate along their lane line passes this are removed [m]
+    :param exit_x: vehicles whose coordinate along the road (``progress``) passes this are removed [m]
     :param departure_interval: [min, max] departure interval per lane [s]
     :param initial_speed: [min, max] initial speed [m/s]
     :param desired_speed: [min, max] desired speed [m/s]
     :param shares: share of ``"aggressive"`` and ``"defensive"`` drivers (the rest are normal)
     :param entry_clearance: a departure waits until the last vehicle is this far from the entry [m]
+    :param progress: a vehicle's coordinate along the road for the exit test (default: its world x; a curved road
+        passes its arc length)
     """
 
     entry_lanes: list[LaneIndex]
@@ -148,6 +151,7 @@ class TrafficSpawner:
     desired_speed: tuple[float, float]
     shares: dict[str, float]
     entry_clearance: float = 15.0
+    progress: Callable[[np.ndarray], float] | None = None
     log: list[Departure] = field(default_factory=list)
     next_departure: list[float] = field(default_factory=list)
 
@@ -175,7 +179,6 @@ class TrafficSpawner:
         reserved = reserved or {}
         self.log, self.next_departure = [], []
         for lane_id, lane_index in enumerate(self.entry_lanes):
-            lane = road.network.get_lane(lane_index)
             # Departure times before t = 0, most recent first, and the first one after t = 0.
             phase = float(rng.uniform(*self.departure_interval))
             self.next_departure.append(float(rng.uniform(0.0, phase)))
@@ -197,16 +200,17 @@ class TrafficSpawner:
                         x, v = x_lead - gap, min(v, v_lead)
                 if x < 0 or any(abs(x - r) < self.entry_clearance for r in reserved.get(lane_id, [])):
                     continue
-                self._add(road, lane, x, v, departure, profile, will_yield)
+                self._add(road, lane_index, x, v, departure, profile, will_yield)
                 placed.append((x, v))
             self.log.extend(sorted((c[0] for c in candidates), key=lambda d: d.time))
         road.invalidate()
 
-    def _add(self, road, lane, x, speed, departure, profile, will_yield) -> None:
+    def _add(self, road, lane_index, x, speed, departure, profile, will_yield) -> None:
+        position, heading = road.position_along(lane_index, x)  # continues along a lane chain (a curve) if any
         vehicle = TrafficVehicle(
             road,
-            lane.position(x, 0.0),
-            heading=lane.heading_at(x),
+            position,
+            heading=heading,
             speed=speed,
             target_speed=departure.desired_speed,
             profile=profile,
@@ -231,11 +235,12 @@ class TrafficSpawner:
             if s_sorted and s_sorted[0] - start < self.entry_clearance:
                 continue  # entry blocked: the departure waits
             departure, profile, will_yield = self._draw(rng, lane_id, time)
-            self._add(road, lane, 0.0, departure.initial_speed, departure, profile, will_yield)
+            self._add(road, lane_index, 0.0, departure.initial_speed, departure, profile, will_yield)
             self.log.append(departure)
             self.next_departure[lane_id] = time + float(rng.uniform(*self.departure_interval))
             changed = True
-        kept = [v for v in road.vehicles if not (isinstance(v, TrafficVehicle) and v.position[0] > self.exit_x)]
+        progress = self.progress or (lambda position: position[0])
+        kept = [v for v in road.vehicles if not (isinstance(v, TrafficVehicle) and progress(v.position) > self.exit_x)]
         if len(kept) != len(road.vehicles):
             road.vehicles[:] = kept
             changed = True

@@ -108,11 +108,16 @@ class YawControlledVehicle(FastLaneMixin, Vehicle):
         gap = self.lane_distance_to(front, self.road.network.get_lane(lane_index)) - (self.LENGTH + front.LENGTH) / 2
         return self.idm.acceleration(self.speed, desired, gap, getattr(front, "speed", 0.0))
 
-    def idm_acceleration_behind(self, front) -> float:
-        """Adapted-IDM acceleration the ego would have behind ``front`` (``None``: free road) [m/s²]."""
+    def idm_acceleration_behind(self, front, distance: float | None = None) -> float:
+        """Adapted-IDM acceleration the ego would have behind ``front`` (``None``: free road) [m/s²].
+
+        :param front: the vehicle ahead, or ``None``
+        :param distance: centre-to-centre distance to it along the road [m] (default: the difference in world x)
+        """
         if front is None:
             return self.idm.acceleration(self.speed, self.target_speed)
-        gap = front.position[0] - self.position[0] - (self.LENGTH + front.LENGTH) / 2
+        distance = front.position[0] - self.position[0] if distance is None else distance
+        gap = distance - (self.LENGTH + front.LENGTH) / 2
         return self.idm.acceleration(self.speed, self.target_speed, gap, getattr(front, "speed", 0.0))
 
     def act(self, action: dict | None = None) -> None:
