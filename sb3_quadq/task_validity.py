@@ -6,7 +6,9 @@ collisions, each ending, percentiles of the smallest TTC and gap, and the return
 
     python -m sb3_quadq.task_validity --env RampMerge-v1 --episodes 100
 
-A task is useful only when the zero action fails most episodes and the scripted PD passes nearly all of them
+"success (commanded)" (shown where some episodes had no command: the lane change's lane keeping) is the success
+over the episodes in which the decision module issued its command, with their number. A task is useful only when
+the zero action fails most episodes and the scripted PD passes nearly all of them
 (docs/environments.md has the tables of both tasks).
 """
 
@@ -22,7 +24,8 @@ import pandas as pd
 
 import sb3_quadq  # noqa: F401  (registers the envs)
 from sb3_quadq.envs.reference_policies import REFERENCE_POLICIES, ReferencePolicy
-from sb3_quadq.evaluation import run_test_episodes
+from sb3_quadq.evaluation import commanded_success, run_test_episodes
+from sb3_quadq.results import commanded_cell
 
 SCENARIO_SEED = 1_000_000
 
@@ -51,8 +54,10 @@ def evaluate_reference_policies(env_id: str, n_episodes: int = 100, policies: Se
 
 def validity_table(episodes: pd.DataFrame) -> str:
     """Markdown table of :func:`evaluate_reference_policies`' rows, one line per policy."""
-    reasons = sorted(set(episodes["termination_reason"]) - {"success"})
-    header = ["policy", "success", "collisions", *reasons, "min TTC p10 / p50 [s]", "min gap p10 / p50 [m]", "return"]
+    reasons = sorted(set(episodes["termination_reason"]) - {"success", "collision"})
+    commanded = "commanded" in episodes and not episodes["commanded"].astype(float).gt(0.5).all()
+    header = ["policy", "success", *(["success (commanded)"] if commanded else []), "collisions", *reasons,
+              "min TTC p10 / p50 [s]", "min gap p10 / p50 [m]", "return"]  # fmt: skip
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for name, group in episodes.groupby("policy", sort=False):
         share = group["termination_reason"].value_counts(normalize=True) * 100
@@ -61,6 +66,7 @@ def validity_table(episodes: pd.DataFrame) -> str:
         cells = [
             name,
             f"{100 * group['is_success'].mean():.0f} %",
+            *([commanded_column(group)] if commanded else []),
             f"{100 * group['crashed'].mean():.0f} %",
             *(f"{share.get(reason, 0.0):.0f} %" for reason in reasons),
             f"{ttc[0]:.2f} / {ttc[1]:.2f}",
@@ -69,6 +75,11 @@ def validity_table(episodes: pd.DataFrame) -> str:
         ]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
+
+
+def commanded_column(group: pd.DataFrame) -> str:
+    rate, count = commanded_success(group["is_success"], group["commanded"])
+    return commanded_cell(100 * rate, count)
 
 
 def main(argv: Sequence[str] | None = None) -> None:
