@@ -248,9 +248,34 @@ class CheckpointEvalCallback(BaseCallback):
     # -- the checkpoint --------------------------------------------------------------------------------------------
 
     def _on_step(self) -> bool:
+        return True
+
+    # Checkpoints are taken between rollouts, where the transitions collected so far are in the replay buffer and
+    # their gradient steps are done (in ``_on_step`` transition T is not stored yet): a run resumed from one goes on
+    # with the same transitions and gradient steps as a run never stopped. With ``train_freq`` = 1 step (our configs)
+    # that is exactly at the scheduled step; with longer rollouts, at the first rollout boundary after it.
+    def _on_rollout_start(self) -> None:
+        self._take_due_checkpoints()
+
+    def _on_training_end(self) -> None:
+        self._take_due_checkpoints()
+
+    def _take_due_checkpoints(self) -> None:
         while self.completed < self.n_checkpoints and self.num_timesteps >= self.schedule[self.completed]:
             self._checkpoint(self.completed + 1)
-        return True
+
+    def _episodes_in_progress(self) -> list[dict[str, float]] | None:
+        """Per training env, the return and length so far of its episode in progress (from its ``Monitor``).
+
+        A resume cuts that episode short; the monitor history keeps it as a row marked ``cut``, so that the training
+        episodes still cover every step (``sb3_quadq.zoo.archive_monitor_files``).
+        """
+        try:
+            rewards = self.training_env.get_attr("rewards")
+        except AttributeError:  # no Monitor
+            return None
+        now = time.time()
+        return [{"r": float(sum(r)), "l": len(r), "time": now} for r in rewards]
 
     def _checkpoint(self, index: int) -> None:
         start = time.perf_counter()
@@ -303,6 +328,8 @@ class CheckpointEvalCallback(BaseCallback):
             "vecnormalize": f"vecnormalize_{index:02d}.pkl" if self.model.get_vec_normalize_env() is not None else None,
             "wall_seconds": wall,
             "eval_seconds": evals,
+            "n_envs": self.training_env.num_envs,
+            "episodes_in_progress": self._episodes_in_progress(),
         }
         tmp = self.checkpoint_dir / "state.tmp.json"
         tmp.write_text(json.dumps(state, indent=2))

@@ -34,6 +34,8 @@ def training_log(log_dir: Path) -> pd.DataFrame:
     parts = sorted(log_dir.glob("progress_from_*.csv"), key=lambda p: int(p.stem.rsplit("_", 1)[1]))
     frames = []
     for i, path in enumerate(parts):
+        if path.stat().st_size == 0:  # an attempt killed before its first log line
+            continue
         frame = pd.read_csv(path)
         if "time/total_timesteps" not in frame or frame.empty:
             continue
@@ -63,9 +65,11 @@ def plot_training(log_dir: Path, ax_loss: plt.Axes, ax_reward: plt.Axes, label: 
         monitor = pd.DataFrame()
     if not monitor.empty:
         steps = monitor["l"].cumsum()
-        ax_reward.plot(steps, monitor["r"], alpha=0.3, lw=0.8, label="episode" if label is None else None)
-        window = max(1, len(monitor) // 50)
-        ax_reward.plot(steps, monitor["r"].rolling(window, min_periods=1).mean(), label=label or f"mean of {window}")
+        whole = monitor["cut"].fillna(0) != 1 if "cut" in monitor else np.ones(len(monitor), dtype=bool)
+        steps, rewards = steps[whole], monitor["r"][whole]  # episodes a resume cut short count steps, not rewards
+        ax_reward.plot(steps, rewards, alpha=0.3, lw=0.8, label="episode" if label is None else None)
+        window = max(1, len(rewards) // 50)
+        ax_reward.plot(steps, rewards.rolling(window, min_periods=1).mean(), label=label or f"mean of {window}")
         ax_reward.legend()
     ax_reward.set(title="Training episode reward (Fig. 4)", xlabel="training steps", ylabel="episode reward")
 

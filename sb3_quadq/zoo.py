@@ -14,6 +14,10 @@ in an ``ExperimentManager`` subclass that
 import argparse
 import functools
 import inspect
+import io
+import json
+import os
+import re
 import shutil
 import sys
 from dataclasses import dataclass
@@ -125,19 +129,49 @@ def is_our_env(env_id: str) -> bool:
     return str(gym.spec(env_id).entry_point).startswith("sb3_quadq")
 
 
-def archive_monitor_files(run_dir: Path, timesteps: int) -> None:
-    """Before resuming: keep the monitor rows up to the checkpoint, under a name ``load_results`` still reads."""
-    for path in sorted(run_dir.glob("[0-9]*.monitor.csv")):
-        rank = path.name.split(".")[0]
-        if not rank.isdigit():
+LIVE_MONITOR = re.compile(r"^(\d+)\.monitor\.csv$")
+ARCHIVED_MONITOR = re.compile(r"^(\d+)\.(?:from_(\d+)_)?until_(\d+)\.monitor\.csv$")
+
+
+def archive_monitor_files(run_dir: Path, state: dict[str, Any]) -> None:
+    """Before resuming from the checkpoint at T: keep each env's training episodes up to T.
+
+    The live ``<rank>.monitor.csv`` began at the previous resumption point T0 (0, or the end of the latest archive);
+    its episodes that ended by T move to ``<rank>.from_<T0>_until_<T>.monitor.csv`` (a name ``load_results`` still
+    reads), followed by the episode that the checkpoint cut short, as a row with ``cut`` = 1 (its return and length
+    up to T, from the checkpoint's state). So however often a run is killed and resumed, its monitor files cover
+    every training step exactly once.
+
+    :param run_dir: the run folder
+    :param state: the checkpoint state resumed from (``read_state``)
+    """
+    timesteps, n_envs = int(state["timesteps"]), int(state.get("n_envs", 1))
+    in_progress = state.get("episodes_in_progress") or []
+    for path in sorted(run_dir.glob("*.monitor.csv")):
+        live = LIVE_MONITOR.match(path.name)
+        if live is None:
             continue
-        header = path.read_text().splitlines()[0]
-        rows = pd.read_csv(path, skiprows=1)
-        rows = rows[rows["l"].cumsum() <= timesteps]
-        target = run_dir / f"{rank}.until_{timesteps}.monitor.csv"
-        with open(target, "w") as file:
+        rank = int(live.group(1))
+        archived = (ARCHIVED_MONITOR.match(p.name) for p in run_dir.glob(f"{rank}.*until_*.monitor.csv"))
+        start = max((int(m.group(3)) for m in archived if m is not None), default=0)
+        if start >= timesteps:  # resumed from this checkpoint before: nothing in this file is before it
+            path.unlink()
+            continue
+        header, *lines = path.read_text().splitlines()
+        rows = pd.read_csv(io.StringIO("\n".join(lines))) if lines else pd.DataFrame(columns=["r", "l", "t"])
+        rows = rows.dropna(subset=["l"])  # a line cut short by a kill
+        steps = (timesteps - start) // n_envs
+        rows = rows[rows["l"].cumsum() <= steps].assign(cut=0)
+        cut = in_progress[rank] if rank < len(in_progress) else None
+        if cut and cut["l"] > 0 and int(rows["l"].sum()) + cut["l"] == steps:
+            t = cut["time"] - json.loads(header.lstrip("#"))["t_start"]
+            rows = pd.concat([rows, pd.DataFrame([{"r": cut["r"], "l": cut["l"], "t": t, "cut": 1}])], ignore_index=True)
+        target = run_dir / f"{rank}.from_{start}_until_{timesteps}.monitor.csv"
+        tmp = target.with_suffix(".tmp")
+        with open(tmp, "w") as file:
             file.write(header + "\n")
             rows.to_csv(file, index=False)
+        os.replace(tmp, target)
         path.unlink()
 
 
@@ -185,7 +219,7 @@ class QuadQExperimentManager(ExperimentManager):
             target = run_dir / CHECKPOINT_DIR / str(self.env_name) / "vecnormalize.pkl"
             target.parent.mkdir(exist_ok=True)
             shutil.copyfile(run_dir / CHECKPOINT_DIR / state["vecnormalize"], target)
-        archive_monitor_files(run_dir, state["timesteps"])
+        archive_monitor_files(run_dir, state)
         print(f"Resuming {run_dir} from checkpoint {state['completed']} ({state['timesteps']} of "
               f"{state['total_timesteps']} steps)")  # fmt: skip
 
@@ -257,7 +291,8 @@ class QuadQExperimentManager(ExperimentManager):
         if self.log_interval > -1:
             kwargs["log_interval"] = self.log_interval
         try:
-            model.learn(self.n_timesteps, reset_num_timesteps=False, **kwargs)
+            if self.n_timesteps > 0:  # 0: killed after its last checkpoint, only the figures and the final model remain
+                model.learn(self.n_timesteps, reset_num_timesteps=False, **kwargs)
         except KeyboardInterrupt:  # as the zoo: the model is still saved
             pass
         finally:
