@@ -32,6 +32,7 @@ import yaml
 from rl_zoo3.exp_manager import ExperimentManager
 from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER, HYPERPARAMS_SAMPLER
 from rl_zoo3.utils import ALGOS
+from stable_baselines3.common.utils import set_random_seed
 
 import sb3_quadq  # noqa: F401  (registers the environments)
 from sb3_quadq import plots
@@ -115,6 +116,7 @@ class TrainOptions:
     :param checkpoint_envs: test envs stepped side by side
     :param resume: run folder to resume from its last checkpoint
     :param eval_freq_given: whether ``--eval-freq`` was on the command line
+    :param seed_given: whether ``--seed`` was on the command line (a resume without it takes the run's seed)
     """
 
     n_checkpoints: int | None = None
@@ -122,6 +124,7 @@ class TrainOptions:
     checkpoint_envs: int = 10
     resume: str | None = None
     eval_freq_given: bool = False
+    seed_given: bool = False
 
 
 def is_our_env(env_id: str) -> bool:
@@ -238,7 +241,39 @@ class QuadQExperimentManager(ExperimentManager):
             overridden = set(self.custom_hyperparams or {})  # -params still wins over the study
             hyperparams.update({key: value for key, value in study_params.items() if key not in overridden})
             saved_hyperparams = dict(sorted(hyperparams.items()))
+        if self.resume_state is not None:
+            self._check_same_settings(saved_hyperparams)
         return hyperparams, saved_hyperparams
+
+    def _check_same_settings(self, saved_hyperparams: dict[str, Any]) -> None:
+        """A resume goes on with the run's own hyperparameters, seed and budget; a command that changes any is refused.
+
+        Otherwise the rest of the run would train with other settings and ``config.yml`` / ``args.yml`` would be
+        overwritten with them, describing a run that never happened.
+        """
+        params_dir = Path(self.save_path) / self.env_name.gym_id
+        differences = []
+        config_file, args_file = params_dir / "config.yml", params_dir / "args.yml"
+        recorded = dict(yaml.load(config_file.read_text(), Loader=yaml.UnsafeLoader) or {}) if config_file.is_file() else {}
+        for key in sorted(set(recorded) | set(saved_hyperparams)) if recorded else []:
+            before, now = recorded.get(key, "(not set)"), saved_hyperparams.get(key, "(not set)")
+            if before != now:
+                differences.append(f"{key} {before!r} -> {now!r}")
+        args = dict(yaml.load(args_file.read_text(), Loader=yaml.UnsafeLoader)) if args_file.is_file() else {}
+        if "seed" in args and args["seed"] != self.seed:
+            if self.options.seed_given:
+                differences.append(f"--seed {args['seed']} -> {self.seed}")
+            else:  # the zoo drew a random seed for this command: take the run's
+                self.seed = self.args.seed = int(args["seed"])
+                set_random_seed(self.seed)
+        if self.args.n_timesteps > 0 and self.args.n_timesteps != self.resume_state["total_timesteps"]:
+            differences.append(f"-n {self.resume_state['total_timesteps']} -> {self.args.n_timesteps}")
+        if differences:
+            command = params_dir / "command.txt"
+            raise ValueError(
+                f"--resume {self.save_path}: this command changes the run's settings ({'; '.join(differences)}). "
+                f"Resume with the run's own settings (its command is in {command}), or start a new run."
+            )
 
     def _preprocess_hyperparams(self, hyperparams: dict[str, Any]):  # type: ignore[override]
         hyperparams, *rest = super()._preprocess_hyperparams(hyperparams)
@@ -352,7 +387,8 @@ def parse_train_options(argv: list[str]) -> tuple[TrainOptions, list[str]]:
     if ours.resume is not None and not Path(ours.resume).is_dir():
         raise SystemExit(f"train.py: error: --resume {ours.resume!r} is not a folder")
     options = TrainOptions(ours.n_checkpoints, ours.checkpoint_episodes, ours.checkpoint_envs, ours.resume,
-                           eval_freq_given=_option_given(rest, "--eval-freq"))  # fmt: skip
+                           eval_freq_given=_option_given(rest, "--eval-freq"),
+                           seed_given=_option_given(rest, "--seed"))  # fmt: skip
     return options, rest
 
 

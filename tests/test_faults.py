@@ -111,3 +111,22 @@ def test_item4_a_resumed_run_has_the_transitions_and_gradient_steps_of_one_never
         first = QuadQ.load(next((run / "checkpoints").glob("checkpoint_01_*_steps.zip")))
         assert first.num_timesteps == 300 and first._n_updates == 300 - 100  # trained on every step after learning_starts
     assert counts["straight"] == counts["resumed"] == (N_STEPS, N_STEPS, N_STEPS - 100)
+
+
+def test_item3_resume_refuses_other_settings_and_keeps_the_record(tmp_path):
+    short = ["-n", "400", "--n-checkpoints", "2"]
+    result = train(tmp_path, *short)
+    assert result.returncode == 0, result.stderr[-3000:]
+    folder = next((tmp_path / "quadq").glob("RampMerge-v1_*"))
+    record = {name: (folder / "RampMerge-v1" / name).read_text() for name in ("config.yml", "args.yml")}
+    for extra, named in ((["--seed", "5"], "--seed 0 -> 5"), (["-n", "800"], "-n 400 -> 800"),
+                         (["-params", "learning_starts:100", "gamma:0.5"], "gamma 0.95 -> 0.5")):  # fmt: skip
+        result = train(tmp_path, *short, *extra, "--resume", str(folder))
+        assert result.returncode != 0 and named in result.stderr and "changes the run's settings" in result.stderr
+    assert {name: (folder / "RampMerge-v1" / name).read_text() for name in record} == record
+    # Without --seed the zoo would draw a random one: the resume takes the run's seed instead.
+    cmd = [sys.executable, str(ROOT / "train.py"), *[a for a in ARGS if a not in ("--seed", "0")], *short, "-f",
+           str(tmp_path), "--resume", str(folder)]  # fmt: skip
+    result = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "Seed: " in result.stdout and {name: (folder / "RampMerge-v1" / name).read_text() for name in record} == record
