@@ -219,6 +219,12 @@ class CheckpointEvalCallback(BaseCallback):
     def _on_training_start(self) -> None:
         if self.total_timesteps is None:
             self.total_timesteps = int(self.locals["total_timesteps"])
+        step = self.training_env.num_envs  # num_timesteps grows by this much at a time
+        if self.n_checkpoints * step > self.total_timesteps:
+            raise ValueError(
+                f"n_checkpoints={self.n_checkpoints} is more than a budget of {self.total_timesteps} steps "
+                f"({step} env(s)) can space apart: at most {self.total_timesteps // step}"
+            )
         self.schedule = checkpoint_schedule(self.total_timesteps, self.n_checkpoints)
         self.checkpoint_dir = self.log_path / CHECKPOINT_DIR
         self.checkpoint_dir.mkdir(parents=True, exist_ok=True)

@@ -384,6 +384,11 @@ def parse_train_options(argv: list[str]) -> tuple[TrainOptions, list[str]]:
     for flag, value, low in bounds:
         if value is not None and value < low:
             raise SystemExit(f"train.py: error: {flag} must be >= {low}, got {value}")
+    budget = argparse.ArgumentParser(add_help=False, allow_abbrev=False)
+    budget.add_argument("-n", "--n-timesteps", type=int, default=None)
+    n_timesteps = budget.parse_known_args(rest)[0].n_timesteps
+    if n_timesteps is not None and n_timesteps < 1:  # rl-zoo3 would take any value <= 0 for "the config's budget"
+        raise SystemExit(f"train.py: error: -n/--n-timesteps must be >= 1 (leave it out for the config's), got {n_timesteps}")
     if ours.resume is not None and not Path(ours.resume).is_dir():
         raise SystemExit(f"train.py: error: --resume {ours.resume!r} is not a folder")
     options = TrainOptions(ours.n_checkpoints, ours.checkpoint_episodes, ours.checkpoint_envs, ours.resume,

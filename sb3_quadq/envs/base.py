@@ -13,6 +13,7 @@ from __future__ import annotations
 from typing import ClassVar
 
 import numpy as np
+from gymnasium import logger as gym_logger
 from highway_env.envs.common.abstract import AbstractEnv
 from highway_env.envs.common.graphics import EnvViewer
 
@@ -41,6 +42,9 @@ class DrivingTaskEnv(AbstractEnv):
     metadata: ClassVar[dict] = {"render_modes": ["human", "rgb_array"], "render_fps": 20}
 
     def __init__(self, config: dict | None = None, render_mode: str | None = None) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"Invalid render_mode {render_mode!r}; allowed: None or one of {self.metadata['render_modes']}")
+        self._episode_over = False
         self.spawner: TrafficSpawner | None = None
         self.metrics: EpisodeMetrics | None = None
         self.start_lateral_y = 0.0
@@ -119,6 +123,7 @@ class DrivingTaskEnv(AbstractEnv):
 
     def _start_episode(self) -> None:
         """Reset the per-episode bookkeeping once the scene exists (called at the end of ``_reset``)."""
+        self._episode_over = False
         self.metrics = EpisodeMetrics(dt=self.dt, jerk_axis=self.JERK_AXIS)
         self._last = {"speed": self.vehicle.speed, "heading": self.vehicle.heading, "long_acc": 0.0, "yaw_rate": 0.0}
         self._last_terms = {"safety": 0.0, "comfort": 0.0, "efficiency": 0.0, "terminal": 0.0}
@@ -132,6 +137,8 @@ class DrivingTaskEnv(AbstractEnv):
         """
         if self.road is None or self.vehicle is None:
             raise RuntimeError("Call reset() before step()")
+        if self._episode_over:  # as gymnasium's own envs: warn, the simulation goes on
+            gym_logger.warn("step() called after this episode ended (terminated or truncated); call reset() first")
         self.action_type.act(action)  # validates (raises on NaN) before anything moves
         self.time += self.dt
         self._simulate(action)
@@ -147,6 +154,7 @@ class DrivingTaskEnv(AbstractEnv):
         info = self._info(obs, action)
         if terminated or truncated:
             info.update(self._episode_end_info(reason))
+            self._episode_over = True
         if self.render_mode == "human":
             self.render()
         return obs, reward, terminated, truncated, info

@@ -10,6 +10,8 @@ from dataclasses import dataclass
 from numbers import Real
 from typing import Any
 
+import numpy as np
+
 
 @dataclass(frozen=True)
 class Key:
@@ -68,7 +70,7 @@ def _check_value(name: str, key: Key, value: Any) -> None:  # noqa: C901  (one b
         if value not in key.choices:
             fail()
     elif key.kind == "int":
-        if not (isinstance(value, int) and in_range(value)):
+        if not (isinstance(value, int | np.integer) and not isinstance(value, bool) and in_range(value)):
             fail()
     elif key.kind == "float":
         if not in_range(value):
@@ -115,6 +117,8 @@ def merge_config(current: dict, update: dict | None, schema: dict[str, Key]) -> 
             merged[name] = {**current.get(name, {}), **value}
         elif key.kind in ("interval", "pair"):
             merged[name] = [float(value[0]), float(value[1])]
+        elif key.kind == "int":
+            merged[name] = int(value)  # np.int64 too
         else:
             merged[name] = value
     return merged

@@ -253,6 +253,7 @@ def _free_travel(departure: Departure, profile: DriverProfile, age: float, dt: f
     x, v = 0.0, departure.initial_speed
     for _ in range(int(age / dt)):
         a = profile.acc_max * (1.0 - (v / departure.desired_speed) ** 4)
+        a = max(a, -v / dt)  # a desired speed far below the initial one brakes to it, never to driving backwards
         x += v * dt + 0.5 * a * dt * dt
         v += a * dt
     return x, v

@@ -177,7 +177,10 @@ def validate_action(action: np.ndarray | float, low: float, high: float) -> floa
     :param high: upper bound
     :return: the clipped action
     """
-    value = np.asarray(action, dtype=np.float64).reshape(-1)
+    raw = np.asarray(action)
+    if raw.dtype.kind not in "iuf":  # a string, None or an object would be converted, or read as NaN
+        raise ValueError(f"Action must be a number or a numeric array, got {action!r}")
+    value = raw.astype(np.float64).reshape(-1)
     if value.size != 1:
         raise ValueError(f"Expected one action value, got shape {np.shape(action)}")
     if not np.isfinite(value[0]):

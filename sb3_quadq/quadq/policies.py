@@ -63,6 +63,15 @@ def pid_action(
     return action_zero + room * a_max * th.tanh(beta_sen * a_tmp)  # eq. 7
 
 
+def _check_layers(name: str, layers: object) -> None:
+    """Hidden layer sizes: a list of integers >= 1 (an empty list: no hidden layer)."""
+    valid = isinstance(layers, list | tuple) and all(
+        isinstance(size, int | np.integer) and not isinstance(size, bool) and size >= 1 for size in layers
+    )
+    if not valid:
+        raise ValueError(f"{name} must be a list of hidden layer sizes, each an integer >= 1, got {layers!r}")
+
+
 class StackedMLP(nn.Module):
     """
     Several MLPs with the same hidden layers, evaluated together as one batched network.
@@ -471,12 +480,15 @@ class QuadQPolicy(BasePolicy):
         if net_arch is None:
             net_arch = [64, 64]
         if isinstance(net_arch, list | tuple):
+            _check_layers("net_arch", net_arch)
             return {name: list(net_arch) for name in heads}
         if not isinstance(net_arch, dict):
             raise TypeError(f"net_arch must be a list of layer sizes or a dict of them, got {type(net_arch).__name__}")
         unknown = set(net_arch) - set(heads)
         if unknown:
             raise ValueError(f"Unknown net_arch keys {sorted(unknown)}; allowed: {list(heads)}")
+        for name, layers in net_arch.items():
+            _check_layers(f"net_arch[{name!r}]", layers)
         default = list(net_arch.get("mu", [64, 64]))
         resolved = {name: list(net_arch.get(name, [64, 64])) for name in ("m", "value", "mu")}
         resolved.update({name: list(net_arch.get(name, default)) for name in PID_HEADS})

@@ -1,4 +1,7 @@
+import io
 import math
+import pathlib
+from numbers import Real
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
@@ -8,6 +11,7 @@ from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.noise import ActionNoise, NormalActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.save_util import load_from_zip_file
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, ReplayBufferSamples, Schedule
 from stable_baselines3.common.utils import polyak_update
 from torch.nn import functional as F
@@ -21,6 +25,33 @@ LOSSES = ("mse", "huber")
 
 class NonFiniteTrainingError(FloatingPointError):
     """Training produced a NaN or infinite loss or Q-value (the exploding-L failure mode of NAF)."""
+
+
+def _is_int(value: Any, low: int) -> bool:
+    return isinstance(value, int | np.integer) and not isinstance(value, bool) and value >= low
+
+
+def _check_off_policy_arguments(policy: Any, learning_rate: Any, buffer_size: Any, learning_starts: Any, batch_size: Any,
+                                train_freq: Any, gradient_steps: Any, n_steps: Any) -> None:  # fmt: skip
+    """The base class's arguments, checked where SB3 would train silently wrong or fail only at the first update.
+
+    What SB3 allows on purpose stays allowed: ``gradient_steps=-1`` (as many as the rollout's env steps), a
+    learning-rate schedule, a ``train_freq`` tuple in steps or episodes.
+    """
+    if not isinstance(policy, str) and not (isinstance(policy, type) and issubclass(policy, BasePolicy)):
+        raise TypeError(f"policy must be a policy name ({sorted(QuadQ.policy_aliases)}) or a policy class, got {policy!r}")
+    if not callable(learning_rate) and not (isinstance(learning_rate, Real) and 0 < learning_rate < math.inf):
+        raise ValueError(f"learning_rate must be a finite number > 0 or a schedule, got {learning_rate!r}")
+    for name, value, low in (("buffer_size", buffer_size, 1), ("batch_size", batch_size, 1), ("n_steps", n_steps, 1)):
+        if not _is_int(value, low):
+            raise ValueError(f"{name} must be an integer >= {low}, got {value!r}")
+    if not isinstance(learning_starts, Real) or isinstance(learning_starts, bool) or not learning_starts >= 0:
+        raise ValueError(f"learning_starts must be a number >= 0, got {learning_starts!r}")
+    if not (_is_int(gradient_steps, 1) or gradient_steps == -1):
+        raise ValueError(f"gradient_steps must be an integer >= 1, or -1 (as many as env steps), got {gradient_steps!r}")
+    frequency, unit = train_freq if isinstance(train_freq, tuple | list) else (train_freq, "step")
+    if not _is_int(frequency, 1) or unit not in ("step", "episode"):
+        raise ValueError(f"train_freq must be an integer >= 1 or (n >= 1, 'step' | 'episode'), got {train_freq!r}")
 
 
 class QuadQ(OffPolicyAlgorithm):
@@ -115,6 +146,8 @@ class QuadQ(OffPolicyAlgorithm):
         if target_update_interval is None:
             target_update_interval = 1_000 if tau == 1.0 else 1
         self._check_arguments(gamma, tau, pretrain_steps, target_update_interval, loss, max_grad_norm, exploration_noise_std)
+        _check_off_policy_arguments(policy, learning_rate, buffer_size, learning_starts, batch_size, train_freq,
+                                    gradient_steps, n_steps)  # fmt: skip
         super().__init__(
             policy,
             env,
@@ -179,8 +212,8 @@ class QuadQ(OffPolicyAlgorithm):
             raise ValueError(f"loss must be one of {LOSSES}, got {loss!r}")
         if max_grad_norm is not None and not max_grad_norm > 0:
             raise ValueError(f"max_grad_norm must be > 0 or None, got {max_grad_norm}")
-        if not exploration_noise_std >= 0:
-            raise ValueError(f"exploration_noise_std must be >= 0, got {exploration_noise_std}")
+        if not 0 <= exploration_noise_std < math.inf:
+            raise ValueError(f"exploration_noise_std must be a finite number >= 0, got {exploration_noise_std}")
 
     def _setup_model(self) -> None:
         super()._setup_model()
@@ -274,14 +307,50 @@ class QuadQ(OffPolicyAlgorithm):
         reset_num_timesteps: bool = True,
         progress_bar: bool = False,
     ) -> SelfQuadQ:
+        if not isinstance(total_timesteps, Real) or isinstance(total_timesteps, bool) or not 0 <= total_timesteps < math.inf:
+            raise ValueError(f"total_timesteps must be a number >= 0 (e.g. 600_000 or 6e5), got {total_timesteps!r}")
         return super().learn(
-            total_timesteps=total_timesteps,
+            total_timesteps=int(total_timesteps),
             callback=callback,
             log_interval=log_interval,
             tb_log_name=tb_log_name,
             reset_num_timesteps=reset_num_timesteps,
             progress_bar=progress_bar,
         )
+
+    def predict(
+        self,
+        observation: np.ndarray | dict[str, np.ndarray],
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        """As SB3's ``predict``; a non-finite observation raises ``ValueError`` (the env raises on a NaN action)."""
+        for key, value in observation.items() if isinstance(observation, dict) else [(None, observation)]:
+            array = np.asarray(value)
+            if array.dtype.kind == "f" and not np.isfinite(array).all():
+                where = f" (key {key!r})" if key is not None else ""
+                raise ValueError(f"The observation{where} is not finite (NaN or inf): {array!r}")
+        return super().predict(observation, state, episode_start, deterministic)
+
+    @classmethod
+    def load(cls: type[SelfQuadQ], path: str | pathlib.Path | io.BufferedIOBase, env: GymEnv | None = None,
+             device: th.device | str = "auto", custom_objects: dict[str, Any] | None = None, print_system_info: bool = False,
+             force_reset: bool = True, **kwargs: Any) -> SelfQuadQ:  # fmt: skip
+        """As SB3's ``load``, with the file named when it is missing and when it holds another algorithm's model."""
+        if isinstance(path, str | pathlib.Path):
+            candidates = [pathlib.Path(path), pathlib.Path(f"{path}.zip")]
+            if not any(p.is_file() for p in candidates):
+                raise FileNotFoundError(f"No saved model at {path} (nor {path}.zip)")
+            data, _, _ = load_from_zip_file(path, device="cpu", custom_objects=custom_objects, load_data=True)
+            policy_class = (data or {}).get("policy_class")
+            if isinstance(policy_class, type) and not issubclass(policy_class, QuadQPolicy):
+                raise ValueError(
+                    f"{path} holds a model with policy {policy_class.__module__}.{policy_class.__name__}, not a QuadQ "
+                    "model: load it with its own algorithm class (e.g. stable_baselines3.TD3.load)"
+                )
+        return super().load(path, env=env, device=device, custom_objects=custom_objects,
+                            print_system_info=print_system_info, force_reset=force_reset, **kwargs)  # fmt: skip
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "q_net", "q_net_target", "_loss_fn"]
