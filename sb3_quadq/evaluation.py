@@ -156,7 +156,8 @@ def _write_csv_atomic(path: Path, columns: Sequence[str], rows: list[dict[str, A
     os.replace(tmp, path)
 
 
-def _read_csv(path: Path) -> list[dict[str, Any]]:
+def read_csv_rows(path: Path) -> list[dict[str, Any]]:
+    """The rows of a CSV file as dicts (none when it does not exist)."""
     if not path.is_file():
         return []
     with open(path, newline="") as file:
@@ -166,7 +167,13 @@ def _read_csv(path: Path) -> list[dict[str, Any]]:
 def read_state(log_path: str | Path) -> dict[str, Any] | None:
     """The checkpoint state of a run folder (``None`` when no checkpoint was completed)."""
     path = Path(log_path) / CHECKPOINT_DIR / STATE_FILE
-    return json.loads(path.read_text()) if path.is_file() else None
+    if not path.is_file():
+        return None
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as error:
+        raise ValueError(f"{path} is not a readable checkpoint state ({error}); it is written last, atomically, so it "
+                         "was damaged after the run: restore it, or start the run again in a new folder") from error
 
 
 class CheckpointEvalCallback(BaseCallback):
@@ -234,8 +241,8 @@ class CheckpointEvalCallback(BaseCallback):
             self._check_resumable(state)
             self.completed = state["completed"]
         # Results of checkpoints after the last completed one (a run killed mid-checkpoint) are dropped.
-        self.rows = [r for r in _read_csv(self.log_path / METRICS_FILE) if int(r["checkpoint"]) <= self.completed]
-        self.trace_rows = [r for r in _read_csv(self.log_path / TRACES_FILE) if int(r["checkpoint"]) <= self.completed]
+        self.rows = [r for r in read_csv_rows(self.log_path / METRICS_FILE) if int(r["checkpoint"]) <= self.completed]
+        self.trace_rows = [r for r in read_csv_rows(self.log_path / TRACES_FILE) if int(r["checkpoint"]) <= self.completed]
         self.train_start = time.perf_counter()
         self.eval_seconds = 0.0
         self.previous_seconds = state.get("wall_seconds", 0.0) if state else 0.0

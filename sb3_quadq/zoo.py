@@ -20,6 +20,7 @@ import os
 import re
 import shutil
 import sys
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -36,7 +37,7 @@ from stable_baselines3.common.utils import set_random_seed
 
 import sb3_quadq  # noqa: F401  (registers the environments)
 from sb3_quadq import plots
-from sb3_quadq.evaluation import CHECKPOINT_DIR, CheckpointEvalCallback, read_state
+from sb3_quadq.evaluation import CHECKPOINT_DIR, METRICS_FILE, CheckpointEvalCallback, read_csv_rows, read_state
 from sb3_quadq.quadq import QuadQ
 
 CONFIG_DIR_NAME = "zoo_configs"
@@ -178,6 +179,31 @@ def archive_monitor_files(run_dir: Path, state: dict[str, Any]) -> None:
         path.unlink()
 
 
+DAMAGED = ("; checkpoint files are written before the state that names them, so it was damaged after the run: "
+           "restore it, or start the run again in a new folder")
+
+
+def check_checkpoint_files(run_dir: Path, state: dict[str, Any]) -> None:
+    """The files a resume needs are there and readable; else a ``ValueError`` with the path and the cause."""
+    checkpoints = run_dir / CHECKPOINT_DIR
+    model = checkpoints / state["model"]
+    try:
+        with zipfile.ZipFile(model) as archive:
+            damaged = archive.testzip()
+    except (OSError, zipfile.BadZipFile) as error:
+        raise ValueError(f"--resume: the checkpoint model {model} cannot be read ({error}){DAMAGED}") from error
+    if damaged is not None:
+        raise ValueError(f"--resume: the checkpoint model {model} is damaged (member {damaged}){DAMAGED}")
+    for name in (state.get("replay_buffer"), state.get("vecnormalize")):
+        if name and not (checkpoints / name).is_file():
+            raise ValueError(f"--resume: {checkpoints / name} is missing{DAMAGED}")
+    metrics = run_dir / METRICS_FILE
+    found = {int(row["checkpoint"]) for row in read_csv_rows(metrics)}
+    missing = sorted(set(range(1, int(state["completed"]) + 1)) - found)
+    if missing:
+        raise ValueError(f"--resume: {metrics} has no test episodes of checkpoint(s) {missing}{DAMAGED}")
+
+
 class QuadQExperimentManager(ExperimentManager):
     """
     The RL Zoo's ``ExperimentManager`` with the checkpoint evaluation, resumption, ``--trial-id 0`` honoured and
@@ -212,6 +238,7 @@ class QuadQExperimentManager(ExperimentManager):
             for key, mine in (("algo", self.algo), ("env", self.env_name.gym_id)):
                 if recorded.get(key) != mine:
                     raise ValueError(f"--resume {run_dir} was a run of {key}={recorded.get(key)!r}, not {mine!r}")
+        check_checkpoint_files(run_dir, state)
         self.resume_state = state
         self.save_path = str(run_dir)
         self.params_path = f"{self.save_path}/{self.env_name}"
@@ -308,7 +335,12 @@ class QuadQExperimentManager(ExperimentManager):
         model = super()._load_pretrained_agent(hyperparams, env)
         if self.resume_state is not None and self.resume_state.get("replay_buffer"):
             print("Loading the checkpoint's replay buffer")
-            model.load_replay_buffer(Path(self.save_path) / CHECKPOINT_DIR / self.resume_state["replay_buffer"])
+            path = Path(self.save_path) / CHECKPOINT_DIR / self.resume_state["replay_buffer"]
+            try:
+                model.load_replay_buffer(path)
+            except Exception as error:  # a truncated pickle: EOFError, UnpicklingError, ValueError, ...
+                raise ValueError(f"--resume: the checkpoint's replay buffer {path} cannot be read "
+                                 f"({type(error).__name__}: {error}){DAMAGED}") from error  # fmt: skip
         return model
 
     def learn(self, model) -> None:  # type: ignore[override]

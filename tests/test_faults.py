@@ -130,3 +130,26 @@ def test_item3_resume_refuses_other_settings_and_keeps_the_record(tmp_path):
     result = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stderr[-3000:]
     assert "Seed: " in result.stdout and {name: (folder / "RampMerge-v1" / name).read_text() for name in record} == record
+
+
+def test_item6_damaged_checkpoint_files_are_named_on_resume(tmp_path):
+    short = ["-n", "400", "--n-checkpoints", "2"]
+    result = train(tmp_path, *short)
+    assert result.returncode == 0, result.stderr[-3000:]
+    folder = next((tmp_path / "quadq").glob("RampMerge-v1_*"))
+    state = read_state(folder)
+    checkpoints = folder / "checkpoints"
+    damages = {
+        checkpoints / state["model"]: "checkpoint model",
+        checkpoints / state["replay_buffer"]: "replay buffer",
+        folder / "checkpoint_metrics.csv": "no test episodes of checkpoint(s) [1, 2]",
+        checkpoints / "state.json": "not a readable checkpoint state",
+    }
+    for path, named in damages.items():
+        original = path.read_bytes()
+        path.write_bytes(original[: len(original) // 2] if path.suffix != ".csv" else original.splitlines(True)[0])
+        result = train(tmp_path, *short, "--resume", str(folder))
+        assert result.returncode != 0 and str(path) in result.stderr and named in result.stderr, result.stderr[-2000:]
+        path.write_bytes(original)
+    result = train(tmp_path, *short, "--resume", str(folder))
+    assert result.returncode == 0, result.stderr[-3000:]
