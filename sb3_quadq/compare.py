@@ -146,7 +146,12 @@ def train_command(run: Run, out: Path, settings: Settings, resume: Path | None =
 
 def read_run_file(run: Run, out: Path) -> dict[str, Any]:
     path = run.log_folder(out) / RUN_FILE
-    return json.loads(path.read_text()) if path.is_file() else {}
+    if not path.is_file():
+        return {}
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as error:
+        raise ValueError(f"{path} is not readable ({error}): delete it to run {run} again, or restore it") from error
 
 
 def is_finished(run: Run, out: Path, settings: Settings) -> bool:
@@ -387,6 +392,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     for flag, value, low in bounds:
         if value is not None and value < low:
             parser.error(f"{flag} must be >= {low}, got {value}")
+    if any(seed < 0 for seed in args.seeds):  # train.py would draw a random seed for a negative one
+        parser.error(f"--seeds must be >= 0, got {args.seeds}")
     if len(set(args.seeds)) != len(args.seeds):
         parser.error(f"--seeds: repeated seeds in {args.seeds}")
     if any(":" not in item for item in args.hyperparams):
@@ -414,6 +421,9 @@ def main(argv: list[str] | None = None) -> None:
 
     args = parse_args(argv)
     out = Path(args.out)
+    if args.report_only and not report.discover_runs(out):
+        missing = "" if out.is_dir() else f" ({out} does not exist)"
+        raise SystemExit(f"[compare] --report-only: no runs in {out / 'runs'}{missing}")
     if not args.report_only:
         settings = Settings(args.n_timesteps, args.n_checkpoints, args.checkpoint_episodes, args.conf_files,
                             args.hyperparams)  # fmt: skip

@@ -244,7 +244,8 @@ def final_table(env: str, results: pd.DataFrame, runs: pd.DataFrame, finals: dic
         else:
             row["P(QuadQ > algo) [95 % CI]"] = "–"
         finished = env_results[(env_results["algo"] == algo) & env_results["seed"].isin(done["seed"])]
-        reached = steps_to_success(finished) if len(last) else pd.Series(dtype=float)
+        has_success = finished["success_rate"].notna().any()
+        reached = steps_to_success(finished) if len(last) and has_success else pd.Series(dtype=float)
         row["steps to 90 % success"] = (
             "–" if reached.empty
             else f"{reached.median():,.0f} ({reached.notna().sum()}/{len(reached)} seeds)" if reached.notna().any()
@@ -292,16 +293,22 @@ def plot_curves(env: str, results: pd.DataFrame, path: Path) -> Path:
     """Mean test return and success rate per checkpoint, one line per algorithm, 95 % CI over seeds shaded."""
     fig, (ax_return, ax_success) = plt.subplots(1, 2, figsize=(13, 4.6))
     env_results = results[results["env"] == env]
+    # An env without a success measure (e.g. Pendulum-v1) has a return curve only.
+    panels = [(ax_return, "return_mean", 1.0)]
+    if env_results["success_rate"].notna().any():
+        panels.append((ax_success, "success_rate", 100.0))
+    else:
+        ax_success.text(0.5, 0.5, f"{env} reports no success", ha="center", va="center", transform=ax_success.transAxes)
     for algo in [name for name in ENTRIES if name in set(env_results["algo"])]:
         rows = env_results[env_results["algo"] == algo]
         # Checkpoints every seed reached, so each point averages the same seeds.
-        table = rows.pivot_table(index="seed", columns="timesteps", values=["return_mean", "success_rate"])
+        table = rows.pivot_table(index="seed", columns="timesteps", values=[column for _, column, _ in panels])
         table = table.dropna(axis=1)
         if table.empty:
             continue
         steps = table["return_mean"].columns.to_numpy()
         label = f"{ENTRIES[algo].label} ({len(table)} seeds)"
-        for ax, column, scale in ((ax_return, "return_mean", 1.0), (ax_success, "success_rate", 100.0)):
+        for ax, column, scale in panels:
             mean, low, high = curve_estimates(scale * table[column].to_numpy())
             (line,) = ax.plot(steps, mean, marker="o", ms=3, label=label)
             ax.fill_between(steps, low, high, color=line.get_color(), alpha=0.2)

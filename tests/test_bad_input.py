@@ -117,3 +117,32 @@ def test_item12_predict_refuses_a_non_finite_observation():
         model.predict(obs, deterministic=True)
     obs["control_error"][0] = 0.0
     model.predict(obs, deterministic=True)
+
+
+def test_item8_compare_input(tmp_path):
+    from sb3_quadq import compare
+
+    def run(*args):
+        return subprocess.run([sys.executable, "-m", "sb3_quadq.compare", *args], capture_output=True, text=True,
+                              cwd=tmp_path, timeout=300)  # fmt: skip
+
+    for folder in (tmp_path / "missing", tmp_path):
+        result = run("--report-only", "--out", str(folder))
+        assert result.returncode != 0 and "no runs in" in result.stderr
+    result = run("--seeds", "-1", "--out", str(tmp_path / "x"))
+    assert result.returncode != 0 and "--seeds must be >= 0" in result.stderr
+    record = compare.Run("td3", "RampMerge-v1", 0).log_folder(tmp_path) / compare.RUN_FILE
+    record.parent.mkdir(parents=True)
+    record.write_text('{"status": "do')
+    with pytest.raises(ValueError, match=str(record)):
+        compare.read_run_file(compare.Run("td3", "RampMerge-v1", 0), tmp_path)
+
+
+def test_item8_compare_on_an_env_without_success(tmp_path):
+    """Pendulum-v1 has no success measure: the report says '–' instead of dying with KeyError 'success_rate'."""
+    result = subprocess.run([sys.executable, "-m", "sb3_quadq.compare", "--algos", "quadq", "--envs", "Pendulum-v1",
+                             "--seeds", "0", "--n-timesteps", "300", "--n-checkpoints", "1", "--checkpoint-episodes", "1",
+                             "--out", str(tmp_path)], capture_output=True, text=True, timeout=600)  # fmt: skip
+    assert result.returncode == 0, result.stderr[-3000:]
+    row = next(line for line in (tmp_path / "report.md").read_text().splitlines() if line.startswith("| QuadQ |"))
+    assert "| – | – | – |" in row and "not reached" not in row
