@@ -114,6 +114,10 @@ def collect(out: Path) -> tuple[pd.DataFrame, pd.DataFrame, dict[Run, pd.DataFra
             continue
         metrics = pd.read_csv(run_dir / METRICS_FILE)
         metrics = metrics[metrics["checkpoint"] <= state["completed"]]
+        problem = incomplete_results(metrics, state)
+        if problem:  # scored on what is left it would move every statistic: excluded, and said so
+            info["status"] = f"excluded: {problem}"
+            continue
         for (checkpoint, timesteps), episodes in metrics.groupby(["checkpoint", "timesteps"]):
             row = {"algo": run.name, "env": run.env, "seed": run.seed, "checkpoint": checkpoint, "timesteps": timesteps,
                    "episodes": len(episodes)}  # fmt: skip
@@ -124,6 +128,24 @@ def collect(out: Path) -> tuple[pd.DataFrame, pd.DataFrame, dict[Run, pd.DataFra
         if info["status"] == "done":
             finals[run] = metrics[metrics["checkpoint"] == state["completed"]].sort_values("episode")
     return pd.DataFrame(rows), pd.DataFrame(run_rows), finals
+
+
+def incomplete_results(metrics: pd.DataFrame, state: dict[str, Any]) -> str:
+    """What is missing or not finite in a run's test results (``""``: every scenario at every completed checkpoint).
+
+    :param metrics: the run's ``checkpoint_metrics.csv`` up to its last completed checkpoint
+    :param state: its checkpoint state (``read_state``)
+    """
+    expected = set(range(int(state["n_eval_episodes"])))
+    for checkpoint in range(1, int(state["completed"]) + 1):
+        episodes = metrics[metrics["checkpoint"] == checkpoint]
+        found = set(episodes["episode"].astype(int))
+        if found != expected:
+            return (f"{METRICS_FILE} has {len(found & expected)} of the {len(expected)} test episodes of checkpoint "
+                    f"{checkpoint}")  # fmt: skip
+        if not np.isfinite(episodes["return"].astype(float)).all():
+            return f"{METRICS_FILE} has a non-finite test return at checkpoint {checkpoint}"
+    return ""
 
 
 def _commanded(episodes: pd.DataFrame) -> tuple[float, float]:
@@ -437,11 +459,19 @@ def settings_lines(info: dict[str, Any], runs: pd.DataFrame) -> list[str]:
         f"checkpoints × {settings.get('checkpoint_episodes', '?')} deterministic test episodes (the same scenarios "
         "in every run).",
         f"Seeds: {seeds}. Runs: {int((runs['status'] == 'done').sum()) if len(runs) else 0} finished of {len(runs)}.",
+        *excluded_lines(runs),
         "Zoo configs: " + ", ".join(f"{algo}: `{path}`" for algo, path in settings.get("conf_files", {}).items()) + ".",
     ]
     if settings.get("hyperparams"):
         lines.append("Overrides for every run (`-params`): " + ", ".join(f"`{h}`" for h in settings["hyperparams"]) + ".")
     return lines
+
+
+def excluded_lines(runs: pd.DataFrame) -> list[str]:
+    """One line per run left out because its test results are incomplete (see :func:`incomplete_results`)."""
+    excluded = runs[runs["status"].astype(str).str.startswith("excluded")] if len(runs) else runs
+    return [f"Excluded from every table and figure: {r.algo} on {r.env}, seed {r.seed}: {r.status.removeprefix('excluded: ')}."
+            for r in excluded.itertuples()]  # fmt: skip
 
 
 def code_lines(info: dict[str, Any], runs: pd.DataFrame) -> list[str]:

@@ -153,3 +153,22 @@ def test_item6_damaged_checkpoint_files_are_named_on_resume(tmp_path):
         path.write_bytes(original)
     result = train(tmp_path, *short, "--resume", str(folder))
     assert result.returncode == 0, result.stderr[-3000:]
+
+
+def test_item7_a_run_with_incomplete_test_results_is_excluded_in_words(tmp_path):
+    cmd = [sys.executable, "-m", "sb3_quadq.compare", "--algos", "quadq", "--envs", "RampMerge-v1", "--seeds", "0",
+           "--n-timesteps", "300", "--n-checkpoints", "1", "--checkpoint-episodes", "3", "--out", str(tmp_path)]  # fmt: skip
+    result = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stderr[-3000:]
+    metrics_file = next(tmp_path.glob("runs/quadq/RampMerge-v1/seed0/quadq/RampMerge-v1_*/checkpoint_metrics.csv"))
+    metrics = pd.read_csv(metrics_file)
+    assert "| QuadQ | 1/1 |" in (tmp_path / "report.md").read_text()
+    for damaged, reason in ((metrics.iloc[:1], "has 1 of the 3 test episodes of checkpoint 1"),
+                            (metrics.assign(**{"return": [float("nan"), 1.0, 2.0]}), "non-finite test return")):  # fmt: skip
+        damaged.to_csv(metrics_file, index=False)
+        result = subprocess.run([*cmd, "--report-only"], capture_output=True, text=True, timeout=600)
+        assert result.returncode == 0, result.stderr[-3000:]
+        report = (tmp_path / "report.md").read_text()
+        assert "Runs: 0 finished of 1." in report
+        assert "Excluded from every table and figure: quadq on RampMerge-v1, seed 0" in report
+        assert reason in report and "| QuadQ | 1/1 |" not in report
