@@ -98,8 +98,14 @@ def parse_assignment(text: str, flag: str) -> tuple[str, str]:
     return name.strip(), value.strip()
 
 
-def parse_range(text: str, names: Sequence[str]) -> tuple[str, tuple[float, float]]:
-    """``NAME=LOW:HIGH`` with 0 < LOW < HIGH, NAME one of the env's weights.
+def weight_limit(env_id: str) -> float:
+    """The largest weight the env's config accepts (its ``reward_weights`` schema)."""
+    key = load_env_creator(ENV_IDS[env_id]).config_schema()["reward_weights"]
+    return min(sub.high for sub in key.keys.values())
+
+
+def parse_range(text: str, names: Sequence[str], limit: float = math.inf) -> tuple[str, tuple[float, float]]:
+    """``NAME=LOW:HIGH`` with 0 < LOW < HIGH <= ``limit``, NAME one of the env's weights.
 
     :raises ValueError: a message that names the flag and the problem
     """
@@ -113,6 +119,8 @@ def parse_range(text: str, names: Sequence[str]) -> tuple[str, tuple[float, floa
         raise ValueError(f"--range {text!r}: expected NAME=LOW:HIGH with numbers, e.g. action=0.05:5") from None
     if not sep or not (math.isfinite(low) and math.isfinite(high)) or not 0 < low < high:
         raise ValueError(f"--range {text!r}: need 0 < LOW < HIGH (the weights are sampled log-uniformly)")
+    if high > limit:  # every trial's env would refuse the weight
+        raise ValueError(f"--range {text!r}: HIGH must be <= {limit:g}, the largest weight the env accepts")
     return name, (low, high)
 
 
@@ -268,6 +276,7 @@ class TrialRunner:
         self.base = base
         self.ranges = ranges
         self.duration = time_limit(base, args.env)
+        self.numbers: list[int] = []  # the trials this command ran
 
     def sample(self, trial: optuna.Trial) -> dict[str, float]:
         return {name: trial.suggest_float(name, low, high, log=True) for name, (low, high) in self.ranges.items()}
@@ -281,6 +290,7 @@ class TrialRunner:
                 "--checkpoint-envs", str(args.checkpoint_envs)]  # fmt: skip
 
     def __call__(self, trial: optuna.Trial) -> float | tuple[float, ...]:
+        self.numbers.append(trial.number)
         weights = self.sample(trial)
         trial_dir = Path(self.args.out).resolve() / "trials" / str(trial.number)
         if trial_dir.exists():  # left by another study in the same --out: trial numbers restart per study
@@ -677,7 +687,8 @@ def check_args(parser: argparse.ArgumentParser, args: argparse.Namespace) -> Non
     try:
         args.base = load_base_hyperparams(args.conf_file, args.env)
         args.ranges = default_ranges(args.env)
-        args.ranges.update(parse_range(text, list(args.ranges)) for text in args.range)
+        limit = weight_limit(args.env)
+        args.ranges.update(parse_range(text, list(args.ranges), limit) for text in args.range)
         args.objective_weights = {key: 1.0 for key in OBJECTIVE_KEYS}
         args.objective_weights.update(parse_objective_weight(text) for text in args.objective_weight)
     except ValueError as error:
@@ -700,10 +711,23 @@ def parse_args(argv: list[str]) -> argparse.Namespace:
     return args
 
 
+def claim_out_folder(out: Path, study_name: str) -> None:
+    """One study per ``--out``: a second study would delete the first's ``trials/N`` and overwrite its outputs.
+
+    :raises SystemExit: when ``out/study.json`` names another study
+    """
+    summary = out / "study.json"
+    owner = json.loads(summary.read_text()).get("study_name") if summary.is_file() else None
+    if owner is not None and owner != study_name:
+        raise SystemExit(f"tune_rewards: error: --out {out} holds the outputs of study {owner!r}; "
+                         f"give study {study_name!r} its own --out")  # fmt: skip
+
+
 def main(argv: list[str] | None = None) -> None:
     """``python -m sb3_quadq.tune_rewards``: run ``--n-trials`` trials of the study, then write the outputs."""
     args = parse_args(sys.argv[1:] if argv is None else argv)
     Path(args.out).mkdir(parents=True, exist_ok=True)
+    claim_out_folder(Path(args.out), args.study_name)
     print(f"Storage {mask_url(args.storage)}, study {args.study_name!r}, weights "
           + ", ".join(f"{name} in [{low:g}, {high:g}]" for name, (low, high) in args.ranges.items()), flush=True)  # fmt: skip
     try:
@@ -715,9 +739,10 @@ def main(argv: list[str] | None = None) -> None:
         raise SystemExit(f"tune_rewards: error: cannot open --storage {mask_url(args.storage)}: "
                          f"{scrub(str(error), args.storage)}") from None  # fmt: skip
     interrupted = False
+    runner = TrialRunner(args, args.base, args.ranges)
     try:
         if args.n_trials:
-            study.optimize(TrialRunner(args, args.base, args.ranges), n_trials=args.n_trials, catch=(TrialFailed,))
+            study.optimize(runner, n_trials=args.n_trials, catch=(TrialFailed,))
     except KeyboardInterrupt:
         # Optuna has recorded the running trial as FAIL: the storage is consistent and the same command continues.
         interrupted = True
@@ -725,6 +750,10 @@ def main(argv: list[str] | None = None) -> None:
     write_outputs(study, args, args.base)
     if interrupted:
         raise SystemExit(130)
+    mine = [trial for trial in study.trials if trial.number in runner.numbers]
+    if args.n_trials and mine and not any(trial.state == TrialState.COMPLETE for trial in mine):
+        errors = sorted({str(trial.user_attrs.get("error", trial.state.name)) for trial in mine})
+        raise SystemExit(f"tune_rewards: error: none of this command's {len(mine)} trials completed: {'; '.join(errors)}")
 
 
 if __name__ == "__main__":

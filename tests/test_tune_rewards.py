@@ -110,6 +110,7 @@ def test_storage_password_is_masked():
         (["--range", "action=0.1"], "--range 'action=0.1': expected NAME=LOW:HIGH with numbers"),
         (["--range", "yaw_rate=0.1:1"], "--range 'yaw_rate=0.1:1': unknown weight 'yaw_rate'"),
         (["--range", "action"], "--range 'action': expected NAME=VALUE"),
+        (["--range", "action=2e6:1e7"], "HIGH must be <= 1e+06, the largest weight the env accepts"),
         (["--n-trials", "-1"], "--n-trials must be >= 0"),
         (["--min-success", "1.5"], "--min-success must be in [0, 1]"),
         (["--scalarize", "--objective-weight", "comfort=1"], "unknown objective 'comfort'"),
@@ -268,3 +269,25 @@ def test_two_workers_on_one_postgres_server(tmp_path, conf_file):
             if worker.poll() is None:
                 worker.kill()
         optuna.delete_study(study_name=study_name, storage=url)
+
+
+# -- faults (issue 11 item 5) ----------------------------------------------------------------------------------------
+
+
+def test_a_second_study_cannot_take_over_the_out_folder(tmp_path, conf_file):
+    out, storage = tmp_path / "out", sqlite(tmp_path)
+    tune_rewards.main(tiny_args(conf_file, out, storage, "first", 0))
+    outputs = {name: (out / name).read_text() for name in ("study.json", "trials.csv")}
+    with pytest.raises(SystemExit, match="holds the outputs of study 'first'"):
+        tune_rewards.main(tiny_args(conf_file, out, storage, "second", 0))
+    assert {name: (out / name).read_text() for name in outputs} == outputs
+    tune_rewards.main(tiny_args(conf_file, out, storage, "first", 0))  # the same study continues
+
+
+def test_a_command_whose_trials_all_failed_exits_non_zero(tmp_path, conf_file):
+    out, storage = tmp_path / "out", sqlite(tmp_path)
+    tune_rewards.main(tiny_args(conf_file, out, storage, "failing", 0, "--no-paper-trial"))
+    optuna.load_study(study_name="failing", storage=storage).enqueue_trial({"action": 5e6})
+    with pytest.raises(SystemExit, match="none of this command's 1 trials completed"):
+        tune_rewards.main(tiny_args(conf_file, out, storage, "failing", 1))
+    assert (out / "trials.csv").is_file()  # the outputs are still written
