@@ -416,6 +416,7 @@ def open_study(args: argparse.Namespace, storage: optuna.storages.BaseStorage) -
         with warnings.catch_warnings():  # trials of workers that died (no heartbeat for 120 s) become FAIL now
             warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
             optuna.storages.fail_stale_trials(study)
+        recover_finished_trials(study, args)
         print(f"Continuing study {args.study_name!r} ({len(study.trials)} trials so far)", flush=True)
         return study
     for key, value in settings.items():
@@ -427,6 +428,36 @@ def open_study(args: argparse.Namespace, storage: optuna.storages.BaseStorage) -
         study.enqueue_trial(paper_weights(args.env))
     print(f"Created study {args.study_name!r}", flush=True)
     return study
+
+
+def recover_finished_trials(study: optuna.Study, args: argparse.Namespace) -> None:
+    """Record the trials whose worker died after their training had finished (before Optuna heard of the result).
+
+    Such a trial is FAIL without an ``error`` (Optuna failed it when its heartbeat stopped) although its run folder
+    holds every checkpoint: its result is added as a new COMPLETE trial with the same weights, with the user
+    attribute ``recovered_from_trial``. Otherwise the enqueued trial 0, the paper's weights, would be lost that way.
+    """
+    recovered = {t.user_attrs.get("recovered_from_trial") for t in study.trials}
+    duration = time_limit(args.base, args.env)
+    for trial in study.get_trials(deepcopy=False, states=(TrialState.FAIL,)):
+        trial_dir = trial.user_attrs.get("trial_dir")
+        if "error" in trial.user_attrs or trial.number in recovered or not trial_dir:
+            continue
+        checkpoints = read_checkpoints(Path(trial_dir) / "logs")
+        if len(checkpoints) < args.n_checkpoints:
+            continue
+        metrics = summarize_checkpoint(checkpoints[max(checkpoints)], duration)
+        if not all(math.isfinite(metrics[key]) for key in (*OBJECTIVE_KEYS, "success_rate")):
+            continue
+        values = [scalarized(metrics, args.objective_weights, duration)] if args.scalarize else [
+            metrics[key] for key in OBJECTIVE_KEYS]  # fmt: skip
+        feasibility = {"success_rate": args.min_success - metrics["success_rate"]}
+        constraint = {"constraints": feasibility} if HAS_SET_CONSTRAINT else {}
+        study.add_trial(optuna.trial.create_trial(
+            params=trial.params, distributions=trial.distributions, values=values,
+            user_attrs={**metrics, "trial_dir": trial_dir, "recovered_from_trial": trial.number}, **constraint))  # fmt: skip
+        print(f"Trial {trial.number}: its worker stopped after the training had finished; its result is recorded as "
+              f"trial {len(study.trials) - 1}", flush=True)  # fmt: skip
 
 
 def check_settings(study: optuna.Study, settings: dict[str, Any]) -> None:

@@ -291,3 +291,27 @@ def test_a_command_whose_trials_all_failed_exits_non_zero(tmp_path, conf_file):
     with pytest.raises(SystemExit, match="none of this command's 1 trials completed"):
         tune_rewards.main(tiny_args(conf_file, out, storage, "failing", 1))
     assert (out / "trials.csv").is_file()  # the outputs are still written
+
+
+def test_a_trial_whose_worker_died_after_its_training_is_recorded(tmp_path, conf_file):
+    out, storage = tmp_path / "out", sqlite(tmp_path)
+    tune_rewards.main(tiny_args(conf_file, out, storage, "died", 0))  # creates the study, the paper's weights enqueued
+    args = tune_rewards.parse_args(tiny_args(conf_file, out, storage, "died", 0))
+    study = optuna.load_study(study_name="died", storage=storage)
+    runner = tune_rewards.TrialRunner(args, args.base, args.ranges)
+    trial = study.ask()
+    weights = runner.sample(trial)
+    assert weights == pytest.approx(RAMP_MERGE_WEIGHTS)
+    trial_dir = (out / "trials" / str(trial.number)).resolve()
+    conf = trial_dir / "config.yml"
+    tune_rewards.write_zoo_config(conf, tune_rewards.zoo_config(args.base, args.env, weights, args.n_timesteps), "test")
+    trial.set_user_attr("trial_dir", str(trial_dir))
+    metrics = runner.train(trial, trial_dir, conf)  # the training finishes ...
+    study._storage.set_trial_state_values(trial._trial_id, TrialState.FAIL)  # ... and the worker dies: stale, FAIL
+    tune_rewards.main(tiny_args(conf_file, out, storage, "died", 0))
+    trials = optuna.load_study(study_name="died", storage=storage).trials
+    assert [t.state for t in trials] == [TrialState.FAIL, TrialState.COMPLETE]
+    assert trials[1].user_attrs["recovered_from_trial"] == 0 and trials[1].params == pytest.approx(RAMP_MERGE_WEIGHTS)
+    assert trials[1].values == pytest.approx([metrics[key] for key in tune_rewards.OBJECTIVE_KEYS])
+    tune_rewards.main(tiny_args(conf_file, out, storage, "died", 0))  # recorded once
+    assert len(optuna.load_study(study_name="died", storage=storage).trials) == 2
