@@ -35,63 +35,21 @@ import subprocess
 import sys
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import yaml
 
+from sb3_quadq import report
 from sb3_quadq.evaluation import read_state
+from sb3_quadq.matrix import ENTRIES, RUN_FILE, Entry, Run, code_commit, read_run_file
 from sb3_quadq.processes import stop, training_preexec
 
-RUN_FILE = "run.json"
+__all__ = ["ENTRIES", "RUN_FILE", "Entry", "Run", "Settings", "code_commit", "main", "read_run_file"]
+
 TRAIN_LOG = "train.log"
 PROGRESS_INTERVAL = 30.0  # [s] between progress lines while nothing changes
-
-
-@dataclass(frozen=True)
-class Entry:
-    """An entry of ``--algos``: a zoo algorithm and the hyperparameters changed from its config."""
-
-    algo: str
-    label: str
-    overrides: dict[str, Any] = field(default_factory=dict)
-    policy_kwargs: dict[str, Any] = field(default_factory=dict)
-
-
-ENTRIES = {
-    "quadq": Entry("quadq", "QuadQ"),
-    "quadq-mlp": Entry("quadq", "QuadQ, MLP action net (NAF)", policy_kwargs={"action_net": "mlp"}),
-    "quadq-no-pretrain": Entry("quadq", "QuadQ, no pre-training", overrides={"pretrain_steps": 0}),
-    "ddpg": Entry("ddpg", "DDPG"),
-    "td3": Entry("td3", "TD3"),
-    "sac": Entry("sac", "SAC"),
-}
-
-
-@dataclass(frozen=True)
-class Run:
-    """One cell of the matrix."""
-
-    name: str  # entry of ENTRIES
-    env: str
-    seed: int
-
-    @property
-    def entry(self) -> Entry:
-        return ENTRIES[self.name]
-
-    def log_folder(self, out: Path) -> Path:
-        """The ``-f`` folder of the run's train.py."""
-        return out / "runs" / self.name / self.env / f"seed{self.seed}"
-
-    def run_dir(self, out: Path) -> Path | None:
-        """The train.py run folder (``<algo>/<env>_<id>``), or ``None`` before the run created it."""
-        found = sorted(self.log_folder(out).glob(f"{self.entry.algo}/{self.env}_*"), key=lambda p: p.stat().st_mtime)
-        return found[-1] if found else None
-
-    def __str__(self) -> str:
-        return f"{self.name}/{self.env}/seed{self.seed}"
 
 
 @dataclass
@@ -142,16 +100,6 @@ def train_command(run: Run, out: Path, settings: Settings, resume: Path | None =
     if resume is not None:
         command += ["--resume", str(resume)]
     return command
-
-
-def read_run_file(run: Run, out: Path) -> dict[str, Any]:
-    path = run.log_folder(out) / RUN_FILE
-    if not path.is_file():
-        return {}
-    try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError as error:
-        raise ValueError(f"{path} is not readable ({error}): delete it to run {run} again, or restore it") from error
 
 
 def is_finished(run: Run, out: Path, settings: Settings) -> bool:
@@ -233,17 +181,6 @@ def execute(run: Run, out: Path, settings: Settings) -> dict[str, Any]:
                   run_dir=str(run_dir.relative_to(out)) if run_dir is not None else None)  # fmt: skip
     write_run_file(folder, record)
     return record
-
-
-def code_commit() -> str | None:
-    """The git commit of this sb3-quadq checkout (marked when it has uncommitted changes); ``None`` outside git."""
-    root = Path(__file__).resolve().parents[1]
-    if not (root / ".git").exists() or shutil.which("git") is None:
-        return None
-    commit = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip()
-    dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"], capture_output=True,
-                           text=True).stdout.strip()  # fmt: skip
-    return (commit + (" (with uncommitted changes)" if dirty else "")) or None
 
 
 def still_running(record: dict[str, Any]) -> bool:
@@ -417,8 +354,6 @@ def conf_files(parser: argparse.ArgumentParser, items: list[str], algos: set[str
 
 
 def main(argv: list[str] | None = None) -> None:
-    from sb3_quadq import report
-
     args = parse_args(argv)
     out = Path(args.out)
     if args.report_only and not report.discover_runs(out):

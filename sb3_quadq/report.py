@@ -38,8 +38,8 @@ import numpy as np
 import pandas as pd
 
 from sb3_quadq import plots
-from sb3_quadq.compare import ENTRIES, RUN_FILE, Run, code_commit, read_run_file
 from sb3_quadq.evaluation import METRICS_FILE, TRACES_FILE, commanded_success, read_state
+from sb3_quadq.matrix import ENTRIES, RUN_FILE, Run, code_commit, read_run_file
 
 REPS = 2000  # bootstrap resamples
 SUCCESS_THRESHOLD = 0.9  # "env steps to first reach 90 % success"
@@ -136,7 +136,8 @@ def incomplete_results(metrics: pd.DataFrame, state: dict[str, Any]) -> str:
     :param metrics: the run's ``checkpoint_metrics.csv`` up to its last completed checkpoint
     :param state: its checkpoint state (``read_state``)
     """
-    expected = set(range(int(state["n_eval_episodes"])))
+    n_episodes = state.get("n_eval_episodes", metrics["episode"].max() + 1 if len(metrics) else 0)  # older states lack it
+    expected = set(range(int(n_episodes)))
     for checkpoint in range(1, int(state["completed"]) + 1):
         episodes = metrics[metrics["checkpoint"] == checkpoint]
         found = set(episodes["episode"].astype(int))

@@ -12,14 +12,23 @@ Every env returns a ``spaces.Dict``:
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
 from gymnasium import spaces
 from highway_env.envs.common.observation import ObservationType
 
-if TYPE_CHECKING:
-    from sb3_quadq.envs.base import DrivingTaskEnv
+
+class ObservedTask(Protocol):
+    """What the observation reads from a task env (``sb3_quadq.envs.base.DrivingTaskEnv``, which imports this module)."""
+
+    FEATURES: tuple
+    CONTROL_ERROR_CHANNELS: tuple
+
+    def observation_vector(self) -> np.ndarray: ...
+
+    def control_error(self) -> tuple[np.ndarray, np.ndarray]: ...
+
 
 OBSERVATION_BOUND = 5.0
 CONTROL_ERROR_BOUND = 100.0
@@ -64,7 +73,7 @@ class TaskObservation(ObservationType):
     :param env: a :class:`sb3_quadq.envs.base.DrivingTaskEnv`
     """
 
-    def __init__(self, env: DrivingTaskEnv, **kwargs) -> None:
+    def __init__(self, env: ObservedTask, **kwargs) -> None:
         super().__init__(env)
         self.size = len(env.FEATURES)
         self.channels = len(env.CONTROL_ERROR_CHANNELS)

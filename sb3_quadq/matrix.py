@@ -1,0 +1,82 @@
+"""The comparison matrix: its entries (algorithm + ablation), its runs and where each run keeps its record.
+
+Shared by :mod:`sb3_quadq.compare` (which runs the matrix) and :mod:`sb3_quadq.report` (which reads it), so that
+imports go one way: compare -> report -> matrix.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+RUN_FILE = "run.json"
+
+
+@dataclass(frozen=True)
+class Entry:
+    """An entry of ``--algos``: a zoo algorithm and the hyperparameters changed from its config."""
+
+    algo: str
+    label: str
+    overrides: dict[str, Any] = field(default_factory=dict)
+    policy_kwargs: dict[str, Any] = field(default_factory=dict)
+
+
+ENTRIES = {
+    "quadq": Entry("quadq", "QuadQ"),
+    "quadq-mlp": Entry("quadq", "QuadQ, MLP action net (NAF)", policy_kwargs={"action_net": "mlp"}),
+    "quadq-no-pretrain": Entry("quadq", "QuadQ, no pre-training", overrides={"pretrain_steps": 0}),
+    "ddpg": Entry("ddpg", "DDPG"),
+    "td3": Entry("td3", "TD3"),
+    "sac": Entry("sac", "SAC"),
+}
+
+
+@dataclass(frozen=True)
+class Run:
+    """One cell of the matrix."""
+
+    name: str  # entry of ENTRIES
+    env: str
+    seed: int
+
+    @property
+    def entry(self) -> Entry:
+        return ENTRIES[self.name]
+
+    def log_folder(self, out: Path) -> Path:
+        """The ``-f`` folder of the run's train.py."""
+        return out / "runs" / self.name / self.env / f"seed{self.seed}"
+
+    def run_dir(self, out: Path) -> Path | None:
+        """The train.py run folder (``<algo>/<env>_<id>``), or ``None`` before the run created it."""
+        found = sorted(self.log_folder(out).glob(f"{self.entry.algo}/{self.env}_*"), key=lambda p: p.stat().st_mtime)
+        return found[-1] if found else None
+
+    def __str__(self) -> str:
+        return f"{self.name}/{self.env}/seed{self.seed}"
+
+
+def read_run_file(run: Run, out: Path) -> dict[str, Any]:
+    path = run.log_folder(out) / RUN_FILE
+    if not path.is_file():
+        return {}
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as error:
+        raise ValueError(f"{path} is not readable ({error}): delete it to run {run} again, or restore it") from error
+
+
+def code_commit() -> str | None:
+    """The git commit of this sb3-quadq checkout (marked when it has uncommitted changes); ``None`` outside git."""
+    root = Path(__file__).resolve().parents[1]
+    if not (root / ".git").exists() or shutil.which("git") is None:
+        return None
+    commit = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip()
+    dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"], capture_output=True,
+                           text=True).stdout.strip()  # fmt: skip
+    return (commit + (" (with uncommitted changes)" if dirty else "")) or None
