@@ -33,7 +33,8 @@ LaneChange-v0:
 
 # QuadQ on RampMerge-v1 with the same two changes as on RampMerge-v0 below (gamma 0.99, buffer 100000), the paper's
 # settings and budget otherwise (4000 episodes of the scripted PD's mean length, 127 steps: 500k steps).
-# The README's results table has what the three seeds reach.
+# Seeds 0/1/2, 12 checkpoints x 100 scenarios: 75/93/92 % safe-merge success, 0 % collisions at 500k steps; seed 0
+# was at 92 % at 417k and 458k and drifted at the end (README results). The learning rate is constant here.
 RampMerge-v1: &ramp_merge
   n_timesteps: 500000
   policy: 'QuadQPolicy'
