@@ -39,6 +39,7 @@ import sb3_quadq  # noqa: F401  (registers the environments)
 from sb3_quadq import plots
 from sb3_quadq.evaluation import CHECKPOINT_DIR, METRICS_FILE, CheckpointEvalCallback, read_csv_rows, read_state
 from sb3_quadq.quadq import QuadQ
+from sb3_quadq.results import run_args
 
 CONFIG_DIR_NAME = "zoo_configs"
 # Keys the zoo consumes after ``_preprocess_hyperparams`` (turned into ``action_noise``).
@@ -232,12 +233,11 @@ class QuadQExperimentManager(ExperimentManager):
         state = read_state(run_dir)
         if state is None:
             raise ValueError(f"--resume {run_dir}: no completed checkpoint there ({run_dir / CHECKPOINT_DIR / 'state.json'})")
-        args_file = run_dir / self.env_name.gym_id / "args.yml"
-        if args_file.is_file():
-            recorded = dict(yaml.load(args_file.read_text(), Loader=yaml.UnsafeLoader))
+        self.recorded_args = run_args(run_dir)
+        if self.recorded_args:
             for key, mine in (("algo", self.algo), ("env", self.env_name.gym_id)):
-                if recorded.get(key) != mine:
-                    raise ValueError(f"--resume {run_dir} was a run of {key}={recorded.get(key)!r}, not {mine!r}")
+                if self.recorded_args.get(key) != mine:
+                    raise ValueError(f"--resume {run_dir} was a run of {key}={self.recorded_args.get(key)!r}, not {mine!r}")
         check_checkpoint_files(run_dir, state)
         self.resume_state = state
         self.save_path = str(run_dir)
@@ -280,13 +280,13 @@ class QuadQExperimentManager(ExperimentManager):
         """
         params_dir = Path(self.save_path) / self.env_name.gym_id
         differences = []
-        config_file, args_file = params_dir / "config.yml", params_dir / "args.yml"
+        config_file = params_dir / "config.yml"
         recorded = dict(yaml.load(config_file.read_text(), Loader=yaml.UnsafeLoader) or {}) if config_file.is_file() else {}
         for key in sorted(set(recorded) | set(saved_hyperparams)) if recorded else []:
             before, now = recorded.get(key, "(not set)"), saved_hyperparams.get(key, "(not set)")
             if before != now:
                 differences.append(f"{key} {before!r} -> {now!r}")
-        args = dict(yaml.load(args_file.read_text(), Loader=yaml.UnsafeLoader)) if args_file.is_file() else {}
+        args = self.recorded_args
         if "seed" in args and args["seed"] != self.seed:
             if self.options.seed_given:
                 differences.append(f"--seed {args['seed']} -> {self.seed}")
