@@ -11,7 +11,6 @@ from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.noise import ActionNoise, NormalActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
-from stable_baselines3.common.save_util import load_from_zip_file
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, ReplayBufferSamples, Schedule
 from stable_baselines3.common.utils import polyak_update
 from torch.nn import functional as F
@@ -27,6 +26,15 @@ class NonFiniteTrainingError(FloatingPointError):
     """Training produced a NaN or infinite loss or Q-value (the exploding-L failure mode of NAF)."""
 
 
+class NotAQuadQPolicyError(TypeError):
+    """A policy class that is not a :class:`QuadQPolicy` (QuadQ needs its quadratic Q-network)."""
+
+    def __init__(self, policy: type) -> None:
+        self.policy = policy
+        super().__init__(f"policy {policy.__module__}.{policy.__name__} is not a QuadQPolicy; allowed: a name among "
+                         f"{sorted(QuadQ.policy_aliases)} or a QuadQPolicy subclass")  # fmt: skip
+
+
 def _is_int(value: Any, low: int) -> bool:
     return isinstance(value, int | np.integer) and not isinstance(value, bool) and value >= low
 
@@ -38,6 +46,8 @@ def _check_off_policy_arguments(policy: Any, learning_rate: Any, buffer_size: An
     What SB3 allows on purpose stays allowed: ``gradient_steps=-1`` (as many as the rollout's env steps), a
     learning-rate schedule, a ``train_freq`` tuple in steps or episodes.
     """
+    if isinstance(policy, type) and issubclass(policy, BasePolicy) and not issubclass(policy, QuadQPolicy):
+        raise NotAQuadQPolicyError(policy)
     if not isinstance(policy, str) and not (isinstance(policy, type) and issubclass(policy, BasePolicy)):
         raise TypeError(f"policy must be a policy name ({sorted(QuadQ.policy_aliases)}) or a policy class, got {policy!r}")
     if not callable(learning_rate) and not (isinstance(learning_rate, Real) and 0 < learning_rate < math.inf):
@@ -338,19 +348,18 @@ class QuadQ(OffPolicyAlgorithm):
              device: th.device | str = "auto", custom_objects: dict[str, Any] | None = None, print_system_info: bool = False,
              force_reset: bool = True, **kwargs: Any) -> SelfQuadQ:  # fmt: skip
         """As SB3's ``load``, with the file named when it is missing and when it holds another algorithm's model."""
-        if isinstance(path, str | pathlib.Path):
-            candidates = [pathlib.Path(path), pathlib.Path(f"{path}.zip")]
-            if not any(p.is_file() for p in candidates):
-                raise FileNotFoundError(f"No saved model at {path} (nor {path}.zip)")
-            data, _, _ = load_from_zip_file(path, device="cpu", custom_objects=custom_objects, load_data=True)
-            policy_class = (data or {}).get("policy_class")
-            if isinstance(policy_class, type) and not issubclass(policy_class, QuadQPolicy):
-                raise ValueError(
-                    f"{path} holds a model with policy {policy_class.__module__}.{policy_class.__name__}, not a QuadQ "
-                    "model: load it with its own algorithm class (e.g. stable_baselines3.TD3.load)"
-                )
-        return super().load(path, env=env, device=device, custom_objects=custom_objects,
-                            print_system_info=print_system_info, force_reset=force_reset, **kwargs)  # fmt: skip
+        candidates = (pathlib.Path(path), pathlib.Path(f"{path}.zip")) if isinstance(path, str | pathlib.Path) else ()
+        if candidates and not any(p.is_file() for p in candidates):
+            raise FileNotFoundError(f"No saved model at {path} (nor {path}.zip)")
+        try:
+            return super().load(path, env=env, device=device, custom_objects=custom_objects,
+                                print_system_info=print_system_info, force_reset=force_reset, **kwargs)  # fmt: skip
+        except NotAQuadQPolicyError as error:  # SB3 rebuilds the model with the file's policy class
+            policy = error.policy
+            raise ValueError(
+                f"{path} holds a model with policy {policy.__module__}.{policy.__name__}, not a QuadQ model: load it "
+                "with its own algorithm class (e.g. stable_baselines3.TD3.load)"
+            ) from None
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "q_net", "q_net_target", "_loss_fn"]
