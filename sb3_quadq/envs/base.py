@@ -250,7 +250,10 @@ class DrivingTaskEnv(AbstractEnv):
         """(distance along the road, lateral position, right positive) [m]: world x, y unless the road curves."""
         return vehicle.position[0], vehicle.position[1]
 
+    def bumper_gap(self, front, rear) -> float:
+        """Bumper-to-bumper distance along the road from ``rear`` to ``front`` [m]."""
+        return self._road_position(front)[0] - self._road_position(rear)[0] - (front.LENGTH + rear.LENGTH) / 2
+
     def _record_pair_gap(self, front, rear) -> None:
         """Record the bumper gap and closing speed between ``front`` and ``rear`` (one of them the ego)."""
-        gap = self._road_position(front)[0] - self._road_position(rear)[0] - (front.LENGTH + rear.LENGTH) / 2
-        self.metrics.record_gap(gap, getattr(rear, "speed", 0.0) - getattr(front, "speed", 0.0))
+        self.metrics.record_gap(self.bumper_gap(front, rear), getattr(rear, "speed", 0.0) - getattr(front, "speed", 0.0))

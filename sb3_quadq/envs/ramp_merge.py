@@ -324,15 +324,15 @@ class RampMergeEnv(DrivingTaskEnv):
         for lead, follower in ((front, ego), (ego, rear)):
             if lead is None or follower is None:
                 continue
-            gap = lead.position[0] - follower.position[0] - (lead.LENGTH + follower.LENGTH) / 2
+            gap = self.bumper_gap(lead, follower)
             closing = follower.speed - lead.speed
             if gap < config["min_safe_gap"] or (closing > 0 and gap < config["success_min_ttc"] * closing):
                 return "unsafe_merge"
         if rear is None:
             return ""
         limit = config["max_closing_speed"]
-        rear_gap = ego.position[0] - rear.position[0] - (ego.LENGTH + rear.LENGTH) / 2
-        near = rear_gap < config["closing_speed_headway"] * rear.speed  # a follower far back has time to adapt
+        # A follower far back has time to adapt.
+        near = self.bumper_gap(ego, rear) < config["closing_speed_headway"] * rear.speed
         if limit is not None and self.time == self.aligned_time and near and rear.speed - ego.speed > limit:
             return "unsafe_merge"
         limit = config["max_forced_braking"]
