@@ -13,11 +13,14 @@ compared on identical traffic (a paired comparison). Everything is written to th
 - ``checkpoint_metrics.csv``: one row per checkpoint × episode: return, length, success, collision, termination
   reason, ``commanded`` (the env's end-of-episode ``info["commanded"]``: whether its decision module asked for the
   manoeuvre; empty for envs without it) and the driving metrics of ``sb3_quadq.envs.METRIC_KEYS``;
-- ``checkpoint_traces.csv``: the per-step ego trace of the first ``n_trace_episodes`` episodes (paper Fig. 6);
+- ``checkpoint_traces.csv``: the per-step ego trace of the first ``n_trace_episodes`` episodes (paper Fig. 6), with
+  the time since the episode's start (``time`` [s], the env's ``dt`` times the step; NaN for envs without ``dt``);
 - ``progress_from_<steps>.csv``: the training log (``train/loss`` ...), for the paper's Fig. 4;
 - ``timing.json``: wall-clock of training and evaluation and the evaluation's share;
 - TensorBoard scalars ``checkpoint/*`` of the per-checkpoint means, including ``checkpoint/success_rate_commanded``
   (success over the commanded episodes only: a lane change without a command is a success for the zero action).
+
+:class:`sb3_quadq.run_folder.RunFolder` reads all of it back.
 """
 
 import csv
@@ -36,17 +39,22 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import CSVOutputFormat
 
 from sb3_quadq.envs.metrics import METRIC_KEYS
+from sb3_quadq.run_folder import (
+    CHECKPOINT_DIR,
+    EVALUATIONS_FILE,
+    METRICS_FILE,
+    STATE_FILE,
+    TIMING_FILE,
+    TRACES_FILE,
+    RunFolder,
+    commanded_success,
+    read_csv_rows,
+)
 
 EPISODE_COLUMNS = ("checkpoint", "timesteps", "episode", "seed", "return", "length", "is_success", "crashed",
                    "termination_reason", "commanded", *METRIC_KEYS)  # fmt: skip
 TRACE_KEYS = ("ego_x", "ego_lateral", "ego_speed", "ego_long_acc", "ego_yaw_rate", "command")
-TRACE_COLUMNS = ("checkpoint", "timesteps", "episode", "step", "action", *TRACE_KEYS)
-METRICS_FILE = "checkpoint_metrics.csv"
-TRACES_FILE = "checkpoint_traces.csv"
-EVALUATIONS_FILE = "evaluations.npz"
-STATE_FILE = "state.json"
-CHECKPOINT_DIR = "checkpoints"
-REPLAY_BUFFER_FILE = "replay_buffer.pkl"
+TRACE_COLUMNS = ("checkpoint", "timesteps", "episode", "step", "time", "action", *TRACE_KEYS)
 
 
 def checkpoint_schedule(total_timesteps: int, n_checkpoints: int) -> list[int]:
@@ -59,20 +67,6 @@ def _as_float(value: Any) -> float:
         return float(value)
     except (TypeError, ValueError):
         return math.nan
-
-
-def commanded_success(success: Sequence[float], commanded: Sequence[float]) -> tuple[float, int]:
-    """
-    Success rate over the commanded episodes, and their number.
-
-    :param success: per episode, 1.0 / 0.0 (``is_success``)
-    :param commanded: per episode, 1.0 / 0.0, NaN where unknown (runs from before the column, envs without it)
-    :return: the rate (NaN when no episode is known to be commanded) and the number of commanded episodes
-    """
-    success, commanded = np.asarray(success, dtype=float), np.asarray(commanded, dtype=float)
-    mask = commanded > 0.5  # NaN compares False: unknown episodes are not counted
-    n = int(mask.sum())
-    return (float(np.nanmean(success[mask])) if n and not np.isnan(success[mask]).all() else math.nan), n
 
 
 def run_test_episodes(
@@ -96,6 +90,7 @@ def run_test_episodes(
     """
     vec_normalize = model.get_vec_normalize_env()
     envs = [make_env() for _ in range(min(n_envs, len(seeds)))]
+    dt = getattr(envs[0].unwrapped, "dt", math.nan) if envs else math.nan  # [s] per step, for the trace's time
     rows: list[dict[str, Any]] = [{} for _ in seeds]
     traces: list[dict[str, Any]] = []
     queue = list(range(len(seeds)))[::-1]
@@ -124,7 +119,7 @@ def run_test_episodes(
             obs, reward, terminated, truncated, info = envs[i].step(action)
             state["obs"], state["return"], state["length"] = obs, state["return"] + float(reward), state["length"] + 1
             if state["episode"] < n_trace_episodes:
-                traces.append({"episode": state["episode"], "step": state["length"],
+                traces.append({"episode": state["episode"], "step": state["length"], "time": state["length"] * dt,
                                "action": float(np.asarray(action).ravel()[0]),
                                **{key: _as_float(info.get(key)) for key in TRACE_KEYS}})  # fmt: skip
             if terminated or truncated:
@@ -154,26 +149,6 @@ def _write_csv_atomic(path: Path, columns: Sequence[str], rows: list[dict[str, A
         writer.writeheader()
         writer.writerows(rows)
     os.replace(tmp, path)
-
-
-def read_csv_rows(path: Path) -> list[dict[str, Any]]:
-    """The rows of a CSV file as dicts (none when it does not exist)."""
-    if not path.is_file():
-        return []
-    with open(path, newline="") as file:
-        return list(csv.DictReader(file))
-
-
-def read_state(log_path: str | Path) -> dict[str, Any] | None:
-    """The checkpoint state of a run folder (``None`` when no checkpoint was completed)."""
-    path = Path(log_path) / CHECKPOINT_DIR / STATE_FILE
-    if not path.is_file():
-        return None
-    try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError as error:
-        raise ValueError(f"{path} is not a readable checkpoint state ({error}); it is written last, atomically, so it "
-                         "was damaged after the run: restore it, or start the run again in a new folder") from error
 
 
 class CheckpointEvalCallback(BaseCallback):
@@ -235,7 +210,7 @@ class CheckpointEvalCallback(BaseCallback):
         self.schedule = checkpoint_schedule(self.total_timesteps, self.n_checkpoints)
         self.checkpoint_dir = self.log_path / CHECKPOINT_DIR
         self.checkpoint_dir.mkdir(parents=True, exist_ok=True)
-        state = read_state(self.log_path)
+        state = RunFolder(self.log_path).state
         self.completed = 0
         if state is not None:
             self._check_resumable(state)
@@ -349,7 +324,7 @@ class CheckpointEvalCallback(BaseCallback):
         os.replace(tmp, self.checkpoint_dir / STATE_FILE)
         timing = {"wall_seconds": wall, "eval_seconds": evals, "train_seconds": wall - evals,
                   "eval_share": evals / wall if wall > 0 else math.nan, "timesteps": self.num_timesteps}  # fmt: skip
-        (self.log_path / "timing.json").write_text(json.dumps(timing, indent=2))
+        (self.log_path / TIMING_FILE).write_text(json.dumps(timing, indent=2))
 
     def _remove_old_buffers(self, index: int) -> None:
         for path in self.checkpoint_dir.glob("replay_buffer_*.pkl"):

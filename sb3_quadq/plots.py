@@ -7,52 +7,34 @@ The paper's figures for one training run: ``python -m sb3_quadq.plots LOGDIR [--
 - ``fig6_first_last.png``: at the first and the last checkpoint, lane-change trajectories (lateral position vs
   distance; left changes blue, right changes red) or ramp-merge acceleration profiles (paper Fig. 6).
 
-``LOGDIR`` is a run folder of ``train.py`` (holding ``checkpoint_metrics.csv`` and ``checkpoint_traces.csv``).
+``LOGDIR`` is a run folder of ``train.py`` (holding ``checkpoint_metrics.csv`` and ``checkpoint_traces.csv``). The
+Fig. 6 drawing of each task is in :data:`FIG6`, keyed by the env class's ``TASK``.
 """
 
 import argparse
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
 
 import matplotlib
 
 matplotlib.use("Agg")
 
+import gymnasium as gym
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
+from gymnasium.envs.registration import load_env_creator
 from stable_baselines3.common.monitor import load_results
 
-from sb3_quadq.evaluation import METRICS_FILE, TRACES_FILE
-from sb3_quadq.results import run_args
+from sb3_quadq.run_folder import RunFolder
 
 DPI = 120
 LOSS_COLUMNS = ("train/loss", "train/critic_loss")
 
 
-def training_log(log_dir: Path) -> pd.DataFrame:
-    """The ``progress_from_*.csv`` files of a run (several after a resume), rows past a resumption point dropped."""
-    parts = sorted(log_dir.glob("progress_from_*.csv"), key=lambda p: int(p.stem.rsplit("_", 1)[1]))
-    frames = []
-    for i, path in enumerate(parts):
-        if path.stat().st_size == 0:  # an attempt killed before its first log line
-            continue
-        frame = pd.read_csv(path)
-        if "time/total_timesteps" not in frame or frame.empty:
-            continue
-        if i + 1 < len(parts):
-            frame = frame[frame["time/total_timesteps"] <= int(parts[i + 1].stem.rsplit("_", 1)[1])]
-        frames.append(frame)
-    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
-
-
-def env_id_of(log_dir: Path) -> str | None:
-    """The env id recorded by the RL Zoo in ``<run>/<env>/args.yml``."""
-    env_id = run_args(log_dir).get("env")
-    return None if env_id is None else str(env_id)
-
-
 def plot_training(log_dir: Path, ax_loss: plt.Axes, ax_reward: plt.Axes, label: str | None = None) -> None:
-    progress = training_log(log_dir)
+    progress = RunFolder(log_dir).training_log()
     # QuadQ logs its TD loss as train/loss, the actor-critic baselines as train/critic_loss.
     column = next((c for c in LOSS_COLUMNS if c in progress), None)
     if column is not None:
@@ -103,28 +85,58 @@ def plot_lane_change(traces: pd.DataFrame, ax: plt.Axes, title: str) -> None:
     ax.legend(loc="upper left")
 
 
-def plot_ramp_merge(traces: pd.DataFrame, ax: plt.Axes, title: str, dt: float) -> None:
+def plot_ramp_merge(traces: pd.DataFrame, ax: plt.Axes, title: str) -> None:
+    # Trace files from before the time column: against the step.
+    x, xlabel = ("time", "time [s]") if "time" in traces else ("step", "step")
     for episode_id, episode in traces.groupby("episode"):
-        ax.plot(episode["step"] * dt, episode["ego_long_acc"], lw=1, label=f"episode {episode_id}")
-    ax.set(title=title, xlabel="time [s]", ylabel="longitudinal acceleration [m/s²]")
+        ax.plot(episode[x], episode["ego_long_acc"], lw=1, label=f"episode {episode_id}")
+    ax.set(title=title, xlabel=xlabel, ylabel="longitudinal acceleration [m/s²]")
     ax.legend(fontsize="x-small", ncol=2)
 
 
-def plot_first_last(traces: pd.DataFrame, env_id: str | None, axes: np.ndarray, dt: float = 0.1) -> bool:
+@dataclass(frozen=True)
+class TaskFigure:
+    """The paper's Fig. 6 for one task: how a checkpoint's test episodes are drawn on one panel.
+
+    :param draw: ``draw(traces, ax, title)``
+    :param what: what the panels show
+    :param same_scale: give every panel the same y range (trajectories compared for smoothness)
+    :param one_legend: every panel shows the same episodes: a legend on the first only
+    """
+
+    draw: Callable[[pd.DataFrame, plt.Axes, str], None]
+    what: str
+    same_scale: bool
+    one_legend: bool
+
+
+FIG6 = {
+    "lane_change": TaskFigure(plot_lane_change, "lane-change trajectories", same_scale=True, one_legend=False),
+    "ramp_merge": TaskFigure(plot_ramp_merge, "ramp-merge acceleration profiles", same_scale=False, one_legend=True),
+}
+
+
+def task_figure(env_id: str | None) -> TaskFigure | None:
+    """The Fig. 6 drawing of an env id (from its env class's ``TASK``); ``None`` for envs without one."""
+    try:
+        entry_point = gym.spec(env_id).entry_point if env_id else None
+    except gym.error.Error:  # not registered in this process
+        return None
+    env_class = load_env_creator(entry_point) if isinstance(entry_point, str) else entry_point
+    return FIG6.get(getattr(env_class, "TASK", None))
+
+
+def plot_first_last(traces: pd.DataFrame, env_id: str | None, axes: np.ndarray) -> bool:
     """Fig. 6 panels for the first and the last checkpoint; False when the env has no such figure."""
-    lane_change = (env_id or "").startswith("LaneChange") or (traces["command"] < 0).any()
-    ramp_merge = (env_id or "").startswith("RampMerge")
-    if not (lane_change or ramp_merge) or traces.empty:
+    figure = task_figure(env_id)
+    if figure is None or traces.empty:
         return False
     checkpoints = sorted(traces["checkpoint"].unique())
     for ax, checkpoint in zip(axes, (checkpoints[0], checkpoints[-1]), strict=True):
         rows = traces[traces["checkpoint"] == checkpoint]
-        title = f"{'first' if checkpoint == checkpoints[0] else 'last'} checkpoint ({int(rows['timesteps'].iloc[0])} steps)"
-        if lane_change:
-            plot_lane_change(rows, ax, f"Lane-change trajectories, {title}")
-        else:
-            plot_ramp_merge(rows, ax, f"Ramp-merge acceleration, {title}", dt)
-    if lane_change:  # same scale on both panels, so smoothness can be compared
+        which = "first" if checkpoint == checkpoints[0] else "last"
+        figure.draw(rows, ax, f"{figure.what.capitalize()}, {which} checkpoint ({int(rows['timesteps'].iloc[0])} steps)")
+    if figure.same_scale:
         low = min(ax.get_ylim()[0] for ax in axes)
         high = max(ax.get_ylim()[1] for ax in axes)
         for ax in axes:
@@ -135,7 +147,8 @@ def plot_first_last(traces: pd.DataFrame, env_id: str | None, axes: np.ndarray, 
 def write_figures(log_dir: str | Path, env_id: str | None = None) -> list[Path]:
     """Write the paper's figures for a run folder; returns the files written."""
     log_dir = Path(log_dir)
-    env_id = env_id or env_id_of(log_dir)
+    run = RunFolder(log_dir)
+    env_id = env_id or run.args.get("env")
     written = []
 
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
@@ -144,16 +157,16 @@ def write_figures(log_dir: str | Path, env_id: str | None = None) -> list[Path]:
     fig.tight_layout()
     written.append(_save(fig, log_dir / "fig4_training.png"))
 
-    if (log_dir / METRICS_FILE).is_file():
-        metrics = pd.read_csv(log_dir / METRICS_FILE)
+    metrics = run.episodes()
+    if not metrics.empty:
         fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
         plot_checkpoints(metrics, *axes)
         fig.suptitle(f"{env_id or log_dir.name}: checkpoint tests")
         fig.tight_layout()
         written.append(_save(fig, log_dir / "fig5_checkpoints.png"))
 
-    if (log_dir / TRACES_FILE).is_file():
-        traces = pd.read_csv(log_dir / TRACES_FILE)
+    traces = run.traces()
+    if not traces.empty:
         fig, axes = plt.subplots(1, 2, figsize=(12, 4.2), sharex=True)
         if plot_first_last(traces, env_id, axes):
             fig.suptitle(f"{env_id}: first vs last checkpoint (Fig. 6)")

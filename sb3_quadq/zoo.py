@@ -29,7 +29,6 @@ import gymnasium as gym
 import optuna
 import pandas as pd
 import rl_zoo3.train
-import yaml
 from rl_zoo3.exp_manager import ExperimentManager
 from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER, HYPERPARAMS_SAMPLER
 from rl_zoo3.utils import ALGOS
@@ -37,11 +36,13 @@ from stable_baselines3.common.utils import set_random_seed
 
 import sb3_quadq  # noqa: F401  (registers the environments)
 from sb3_quadq import plots
-from sb3_quadq.evaluation import CHECKPOINT_DIR, METRICS_FILE, CheckpointEvalCallback, read_csv_rows, read_state
+from sb3_quadq.evaluation import CheckpointEvalCallback
 from sb3_quadq.quadq import QuadQ
-from sb3_quadq.results import run_args
+from sb3_quadq.run_folder import CHECKPOINT_DIR, METRICS_FILE, RunFolder, read_csv_rows
 
 CONFIG_DIR_NAME = "zoo_configs"
+#: Set by :func:`sb3_quadq.experiments.processes.run_training`: the pid of the tool that waits for this training.
+PARENT_PID_VARIABLE = "SB3_QUADQ_PARENT_PID"
 # Keys the zoo consumes after ``_preprocess_hyperparams`` (turned into ``action_noise``).
 LATE_ZOO_KEYS = {"noise_type", "noise_std"}
 NET_ARCHS = {"small": [64, 64], "medium": [256, 256], "big": [400, 300]}
@@ -230,10 +231,11 @@ class QuadQExperimentManager(ExperimentManager):
             self._prepare_resume(Path(self.options.resume))
 
     def _prepare_resume(self, run_dir: Path) -> None:
-        state = read_state(run_dir)
+        run = RunFolder(run_dir)
+        state = run.state
         if state is None:
             raise ValueError(f"--resume {run_dir}: no completed checkpoint there ({run_dir / CHECKPOINT_DIR / 'state.json'})")
-        self.recorded_args = run_args(run_dir)
+        self.recorded_args = run.args
         if self.recorded_args:
             for key, mine in (("algo", self.algo), ("env", self.env_name.gym_id)):
                 if self.recorded_args.get(key) != mine:
@@ -280,8 +282,7 @@ class QuadQExperimentManager(ExperimentManager):
         """
         params_dir = Path(self.save_path) / self.env_name.gym_id
         differences = []
-        config_file = params_dir / "config.yml"
-        recorded = dict(yaml.load(config_file.read_text(), Loader=yaml.UnsafeLoader) or {}) if config_file.is_file() else {}
+        recorded = RunFolder(self.save_path).hyperparams(self.env_name.gym_id)
         for key in sorted(set(recorded) | set(saved_hyperparams)) if recorded else []:
             before, now = recorded.get(key, "(not set)"), saved_hyperparams.get(key, "(not set)")
             if before != now:
@@ -429,8 +430,23 @@ def parse_train_options(argv: list[str]) -> tuple[TrainOptions, list[str]]:
     return options, rest
 
 
+def die_with_parent() -> None:
+    """A training started by a tool (``PARENT_PID_VARIABLE`` set) gets SIGTERM when the tool's starting thread dies
+    (Linux), and exits at once if the tool died before this call: no orphan writes on into a run folder."""
+    parent = os.environ.get(PARENT_PID_VARIABLE)
+    if parent is None or not sys.platform.startswith("linux"):
+        return
+    import ctypes
+    import signal
+
+    ctypes.CDLL(None).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    if os.getppid() != int(parent):
+        raise SystemExit("train.py: the tool that started this training is gone")
+
+
 def main(argv: list[str] | None = None) -> None:
     """``train.py``: the RL Zoo's ``train()`` with QuadQ and our envs registered."""
+    die_with_parent()
     register()
     options, argv = parse_train_options(sys.argv[1:] if argv is None else argv)
     argv = prepare_argv(argv)

@@ -120,10 +120,10 @@ def test_item12_predict_refuses_a_non_finite_observation():
 
 
 def test_item8_compare_input(tmp_path):
-    from sb3_quadq import compare
+    from sb3_quadq.experiments import compare
 
     def run(*args):
-        return subprocess.run([sys.executable, "-m", "sb3_quadq.compare", *args], capture_output=True, text=True,
+        return subprocess.run([sys.executable, "-m", "sb3_quadq.experiments.compare", *args], capture_output=True, text=True,
                               cwd=tmp_path, timeout=300)  # fmt: skip
 
     for folder in (tmp_path / "missing", tmp_path):
@@ -140,9 +140,10 @@ def test_item8_compare_input(tmp_path):
 
 def test_item8_compare_on_an_env_without_success(tmp_path):
     """Pendulum-v1 has no success measure: the report says '–' instead of dying with KeyError 'success_rate'."""
-    result = subprocess.run([sys.executable, "-m", "sb3_quadq.compare", "--algos", "quadq", "--envs", "Pendulum-v1",
-                             "--seeds", "0", "--n-timesteps", "300", "--n-checkpoints", "1", "--checkpoint-episodes", "1",
-                             "--out", str(tmp_path)], capture_output=True, text=True, timeout=600)  # fmt: skip
+    result = subprocess.run([sys.executable, "-m", "sb3_quadq.experiments.compare", "--algos", "quadq",
+                             "--envs", "Pendulum-v1", "--seeds", "0", "--n-timesteps", "300", "--n-checkpoints", "1",
+                             "--checkpoint-episodes", "1", "--out", str(tmp_path)],
+                            capture_output=True, text=True, timeout=600)  # fmt: skip
     assert result.returncode == 0, result.stderr[-3000:]
     row = next(line for line in (tmp_path / "report.md").read_text().splitlines() if line.startswith("| QuadQ |"))
     assert "| – | – | – |" in row and "not reached" not in row

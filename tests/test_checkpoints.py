@@ -16,8 +16,9 @@ import pytest
 from sb3_quadq import QuadQ
 from sb3_quadq.envs import METRIC_KEYS
 from sb3_quadq.envs.reference_policies import ReferencePolicy
-from sb3_quadq.evaluation import CheckpointEvalCallback, checkpoint_schedule, read_state, run_test_episodes
+from sb3_quadq.evaluation import CheckpointEvalCallback, checkpoint_schedule, run_test_episodes
 from sb3_quadq.plots import write_figures
+from sb3_quadq.run_folder import read_state
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ["--n-checkpoints", "2", "--checkpoint-episodes", "3", "--checkpoint-envs", "2"]
@@ -191,7 +192,7 @@ def test_plots_command_for_pendulum(tmp_path):
 
 
 def test_results_table_replaces_the_readme_block(tmp_path):
-    from sb3_quadq.results import BEGIN, END, main
+    from sb3_quadq.experiments.results import BEGIN, END, main
 
     log_folder = tmp_path / "logs"
     result = subprocess.run(train_cmd("--algo", "quadq", "--env", "RampMerge-v1", "-n", "200", "-f", str(log_folder),
@@ -250,7 +251,7 @@ def fake_run(log_folder: Path, env_id: str, seed: int, success: list[float], com
 
 
 def test_results_table_shows_success_over_commanded_episodes(tmp_path):
-    from sb3_quadq.results import markdown_table, summarise
+    from sb3_quadq.experiments.results import markdown_table, summarise
 
     fake_run(tmp_path, "LaneChange-v0", 0, [1.0, 1.0, 0.0, 1.0], [0.0, 1.0, 1.0, 1.0])
     fake_run(tmp_path, "LaneChange-v0", 1, [1.0, 1.0], None)  # an old run folder

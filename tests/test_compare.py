@@ -1,4 +1,5 @@
-"""python -m sb3_quadq.compare: a tiny matrix end to end (local pool and Ray), rerun/retry, the report in Chromium."""
+"""``python -m sb3_quadq.experiments.compare``: a tiny matrix end to end (local pool and Ray), rerun/retry, the report
+in Chromium."""
 
 import json
 import os
@@ -13,9 +14,10 @@ import numpy as np
 import pandas as pd
 import pytest
 import yaml
+from chromium_check import check_in_chromium
 
-from sb3_quadq import compare, report
-from sb3_quadq.evaluation import read_state
+from sb3_quadq.experiments import compare, processes, report
+from sb3_quadq.run_folder import read_state
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ["--envs", "RampMerge-v1", "--seeds", "0", "1", "--n-checkpoints", "2", "--checkpoint-episodes", "3"]
@@ -92,8 +94,8 @@ def child_of(log_folder: Path) -> int | None:
 
 def test_local_matrix_kill_rerun_and_report(tmp_path):
     out = tmp_path / "report"
-    cmd = [sys.executable, "-m", "sb3_quadq.compare", "--algos", "quadq-mlp", "td3", *TINY, "--n-timesteps", "1500",
-           "--n-jobs", "2", "--out", str(out)]  # fmt: skip
+    cmd = [sys.executable, "-m", "sb3_quadq.experiments.compare", "--algos", "quadq-mlp", "td3", *TINY,
+           "--n-timesteps", "1500", "--n-jobs", "2", "--out", str(out)]  # fmt: skip
     victim = compare.Run("quadq-mlp", "RampMerge-v1", 1)
     proc = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     # Kill the victim's train.py (kill -9) once it has its first checkpoint, before it ends.
@@ -172,8 +174,8 @@ def pid_alive(pid: int, timeout: float) -> bool:
 
 def test_ctrl_c_stops_the_trainings_and_starts_no_queued_run_and_kill_9_leaves_no_orphan(tmp_path):
     out = tmp_path / "report"
-    cmd = [sys.executable, "-m", "sb3_quadq.compare", "--algos", "quadq-mlp", "td3", *TINY, "--n-timesteps", "100000",
-           "--n-jobs", "1", "--out", str(out)]  # fmt: skip
+    cmd = [sys.executable, "-m", "sb3_quadq.experiments.compare", "--algos", "quadq-mlp", "td3", *TINY,
+           "--n-timesteps", "100000", "--n-jobs", "1", "--out", str(out)]  # fmt: skip
     first = compare.Run("quadq-mlp", "RampMerge-v1", 0)
     proc = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     pid = wait_for_training(first.log_folder(out), proc)
@@ -194,13 +196,13 @@ def test_ctrl_c_stops_the_trainings_and_starts_no_queued_run_and_kill_9_leaves_n
 def test_after_a_ctrl_c_the_next_invocation_in_the_same_process_starts_its_runs(tmp_path):
     run = compare.Run("td3", "RampMerge-v1", 0)
     settings = compare.Settings(100, 1, 1, {"td3": str(ROOT / "zoo_configs" / "td3.yml")}, [])
-    compare._TRAININGS.stop_all()  # as a Ctrl-C does
+    processes.stop_all()  # as a Ctrl-C does
     try:
         record = compare.execute(run, tmp_path, settings)
         assert record["status"] == "failed" and "pid" not in compare.read_run_file(run, tmp_path)  # not started
     finally:
         compare.run_local([], tmp_path, settings, 1, compare.Progress(0, 0, 1))  # the interrupted invocation ends
-    assert not compare._TRAININGS.stopping
+    assert not processes.stopping()
 
 
 def test_ray_backend(tmp_path):
@@ -225,10 +227,10 @@ def test_report_renders_in_headless_chromium(tmp_path):
     out = tmp_path / "report"
     compare.main(["--algos", "quadq", "sac", *TINY, "--n-timesteps", "200", "--n-jobs", "2", "--out", str(out)])
     screenshot = tmp_path / "report.png"
-    assert report.check_in_chromium(out / "report.html", screenshot) == []
+    assert check_in_chromium(out / "report.html", screenshot) == []
     assert screenshot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and screenshot.stat().st_size > 50_000
     (out / "figures" / "RampMerge-v1_fig6.png").unlink()  # and the check does see a broken image
-    assert any("image did not load" in problem for problem in report.check_in_chromium(out / "report.html"))
+    assert any("image did not load" in problem for problem in check_in_chromium(out / "report.html"))
 
 
 def test_a_run_still_alive_from_a_killed_invocation_is_not_started_twice(tmp_path):

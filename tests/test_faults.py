@@ -16,7 +16,7 @@ import pandas as pd
 from stable_baselines3.common.monitor import load_results
 
 from sb3_quadq import QuadQ
-from sb3_quadq.evaluation import read_state
+from sb3_quadq.run_folder import read_state
 
 ROOT = Path(__file__).resolve().parents[1]
 N_STEPS = 900
@@ -156,7 +156,7 @@ def test_item6_damaged_checkpoint_files_are_named_on_resume(tmp_path):
 
 
 def test_item7_a_run_with_incomplete_test_results_is_excluded_in_words(tmp_path):
-    cmd = [sys.executable, "-m", "sb3_quadq.compare", "--algos", "quadq", "--envs", "RampMerge-v1", "--seeds", "0",
+    cmd = [sys.executable, "-m", "sb3_quadq.experiments.compare", "--algos", "quadq", "--envs", "RampMerge-v1", "--seeds", "0",
            "--n-timesteps", "300", "--n-checkpoints", "1", "--checkpoint-episodes", "3", "--out", str(tmp_path)]  # fmt: skip
     result = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stderr[-3000:]

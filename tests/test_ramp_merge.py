@@ -9,7 +9,7 @@ from sb3_quadq.envs import RampMergeEnv, RampMergeV0Env
 from sb3_quadq.envs.ramp_merge import FAILURES
 from sb3_quadq.envs.reference_policies import ReferencePolicy
 from sb3_quadq.envs.rewards import RAMP_MERGE_WEIGHTS, ramp_merge_gap_features, ramp_merge_reward
-from sb3_quadq.task_validity import SCENARIO_SEED, evaluate_reference_policies, validity_table
+from sb3_quadq.experiments.task_validity import SCENARIO_SEED, evaluate_reference_policies, validity_table
 
 EVAL_SEEDS = [SCENARIO_SEED + i for i in range(30)]
 

@@ -1,4 +1,5 @@
-"""Reward-weight tuning (``python -m sb3_quadq.tune_rewards``): tiny studies on SQLite and on a PostgreSQL server."""
+"""Reward-weight tuning (``python -m sb3_quadq.experiments.tune_rewards``): tiny studies on SQLite and on a PostgreSQL
+server."""
 
 import math
 import os
@@ -16,8 +17,9 @@ import pytest
 import yaml
 from optuna.trial import TrialState
 
-from sb3_quadq import cli, tune_rewards
+from sb3_quadq import cli
 from sb3_quadq.envs.rewards import RAMP_MERGE_WEIGHTS
+from sb3_quadq.experiments import tune_rewards
 
 ROOT = Path(__file__).resolve().parents[1]
 POSTGRES_ENV = "SB3_QUADQ_TEST_POSTGRES_URL"
@@ -51,7 +53,7 @@ def tiny_args(conf_file: Path, out: Path, storage: str, study_name: str, n_trial
 
 
 def tune_cmd(*args: str) -> list[str]:
-    return [sys.executable, "-m", "sb3_quadq.tune_rewards", *args]
+    return [sys.executable, "-m", "sb3_quadq.experiments.tune_rewards", *args]
 
 
 def sqlite(tmp_path: Path) -> str:
@@ -87,11 +89,25 @@ def test_summary_counts_unfinished_episodes_at_the_time_limit():
 def test_pareto_front_and_knee():
     points = np.array([[0.0, 1.0, 10.0], [0.0, 0.5, 12.0], [0.0, 1.0, 12.0], [0.5, 0.1, 9.0]])
     assert list(tune_rewards.non_dominated(points)) == [True, True, False, True]
-    table = pd.DataFrame(points, columns=list(tune_rewards.OBJECTIVE_KEYS))
-    table["number"], table["state"], table["success_rate"] = range(4), "COMPLETE", [1.0, 1.0, 1.0, 0.5]
-    front = tune_rewards.pareto_front(table, min_success=0.8)  # trial 3 is infeasible
+    study = optuna.create_study(directions=["minimize"] * 3)
+    for values, success in zip(points, [1.0, 1.0, 1.0, 0.5], strict=True):  # trial 3 is infeasible
+        metrics = {**dict(zip(tune_rewards.OBJECTIVE_KEYS, values, strict=True)), "success_rate": success}
+        study.add_trial(optuna.trial.create_trial(params={"action": 1.0},
+                                                  distributions={"action": optuna.distributions.FloatDistribution(0.1, 10)},
+                                                  values=list(values), user_attrs=metrics,
+                                                  constraints={"success_rate": 0.8 - success}))  # fmt: skip
+    table = tune_rewards.trials_table(study, {"action": 1.0})
+    assert table["paper_weights"].all() and "w_action" in table
+    front = tune_rewards.pareto_front(study, table)
     assert sorted(front["number"]) == [0, 1]
     assert front.loc[front["knee"], "number"].tolist() == [0]
+    # No feasible trial: the non-dominated ones among all completed trials.
+    infeasible = optuna.create_study(directions=["minimize"] * 3)
+    for trial in study.trials:
+        infeasible.add_trial(optuna.trial.create_trial(params=trial.params, distributions=trial.distributions,
+                                                       values=trial.values, user_attrs=trial.user_attrs,
+                                                       constraints={"success_rate": 1.0}))  # fmt: skip
+    assert sorted(tune_rewards.pareto_front(infeasible, tune_rewards.trials_table(infeasible, {})) ["number"]) == [0, 1, 3]
 
 
 def test_storage_password_is_masked():

@@ -1,7 +1,7 @@
 """
 Optuna tuning of the reward weights (Table 1), replacing the paper's manual tuning (§3.4).
 
-``python -m sb3_quadq.tune_rewards --env RampMerge-v1 --algo quadq --n-trials 40 --n-timesteps 100000
+``python -m sb3_quadq.experiments.tune_rewards --env RampMerge-v1 --algo quadq --n-trials 40 --n-timesteps 100000
 --storage sqlite:///tune.db --study-name NAME --out tune/NAME`` (also ``sb3-quadq tune-rewards ...``).
 
 Each trial samples the env's Table 1 weights log-uniformly around the paper's values (by default one decade either
@@ -19,14 +19,17 @@ all minimised:
 - efficiency: ``completion_time`` [s], the mean time to complete the task, an episode that did not complete it
   counting as the time limit (``duration``).
 
-The success rate is a constraint, ``success_rate >= --min-success`` (Optuna's ``constraints_func``: feasible trials
-dominate infeasible ones in NSGA-II, and TPE models the constraint with ``--scalarize``).
+The success rate is a constraint, ``success_rate >= --min-success`` (``Trial.set_constraint``, Optuna 5: feasible
+trials dominate infeasible ones in NSGA-II, and TPE models the constraint with ``--scalarize``).
 
 Multi-objective by default (``NSGAIISampler``); ``--scalarize`` minimises one weighted sum
 Σ_k w_k m_k / s_k (``--objective-weight NAME=W``, scales s: 1 for the collision rate, 1 m/s³ for the jerk, the time
 limit for the completion time) with a TPE sampler and a median pruner on the intermediate checkpoints.
 
-Written in ``--out``: ``pareto_front.csv`` and ``pareto_front.png`` (the feasible non-dominated trials),
+Written in ``--out``: ``pareto_front.csv`` and ``pareto_front.png`` (the feasible non-dominated trials, Optuna's
+``study.best_trials``; the non-dominated ones among all completed trials when none is feasible or with
+``--scalarize``, whose ``best_trials`` is its single best; the figure is ours, not ``optuna.visualization``'s
+``plot_pareto_front``, to mark the paper's weights and the exported trial on each pair of objectives),
 ``trials.csv`` (every trial, with its error if it failed), ``study.json`` (settings, storage URL without password),
 ``config_trial_<N>.yml`` (the zoo config of ``--export N`` or by default the knee point of the front, or the best
 trial with ``--scalarize``) and ``trials/<N>/`` (each trial's run folder, config and ``train.log``).
@@ -37,7 +40,6 @@ import json
 import math
 import random
 import shutil
-import subprocess
 import sys
 import time
 import warnings
@@ -50,10 +52,12 @@ import optuna
 import pandas as pd
 import yaml
 from gymnasium.envs.registration import load_env_creator
-from optuna.trial import FrozenTrial, TrialState
+from optuna.trial import TrialState
 
 from sb3_quadq.envs import ENV_IDS
-from sb3_quadq.processes import stop, training_preexec
+from sb3_quadq.experiments import processes
+from sb3_quadq.run_folder import RunFolder
+from sb3_quadq.zoo import default_config_file
 
 #: The objectives: user-attribute key, label, unit, scale of the scalarised objective (``None``: the time limit).
 OBJECTIVES = (
@@ -64,8 +68,6 @@ OBJECTIVES = (
 OBJECTIVE_KEYS = tuple(key for key, *_ in OBJECTIVES)
 #: Default sampling range: the paper's weight divided / multiplied by this factor.
 RANGE_FACTOR = 10.0
-METRICS_FILE = "checkpoint_metrics.csv"
-TRAIN_ENTRY = "import sys; from sb3_quadq.zoo import main; main(sys.argv[1:])"
 POLL_SECONDS = 0.5
 SCHEMA_RETRIES = 5
 
@@ -240,12 +242,9 @@ def summarize_checkpoint(rows: pd.DataFrame, duration: float) -> dict[str, float
 
 
 def read_checkpoints(log_folder: Path) -> dict[int, pd.DataFrame]:
-    """The completed checkpoints of a trial's run, by index (the CSV is replaced atomically at each checkpoint)."""
-    paths = sorted(log_folder.glob(f"*/*/{METRICS_FILE}"))
-    if not paths:
-        return {}
-    rows = pd.read_csv(paths[-1])
-    return {int(k): group for k, group in rows.groupby("checkpoint")}
+    """The completed checkpoints of a trial's run (its train.py ``-f`` folder), by index."""
+    runs = RunFolder.find(log_folder)
+    return runs[-1].checkpoints() if runs else {}
 
 
 def scalarized(metrics: dict[str, float], weights: dict[str, float], duration: float) -> float:
@@ -281,10 +280,10 @@ class TrialRunner:
     def sample(self, trial: optuna.Trial) -> dict[str, float]:
         return {name: trial.suggest_float(name, low, high, log=True) for name, (low, high) in self.ranges.items()}
 
-    def command(self, conf_file: Path, log_folder: Path) -> list[str]:
-        """``train.py``'s command line for one trial (the same entry point: :func:`sb3_quadq.zoo.main`)."""
+    def train_args(self, conf_file: Path, log_folder: Path) -> list[str]:
+        """``train.py``'s arguments for one trial."""
         args = self.args
-        return [sys.executable, "-c", TRAIN_ENTRY, "--algo", args.algo, "--env", args.env, "-n", str(args.n_timesteps),
+        return ["--algo", args.algo, "--env", args.env, "-n", str(args.n_timesteps),
                 "--conf-file", str(conf_file), "-f", str(log_folder), "--seed", str(args.seed),
                 "--n-checkpoints", str(args.n_checkpoints), "--checkpoint-episodes", str(args.checkpoint_episodes),
                 "--checkpoint-envs", str(args.checkpoint_envs)]  # fmt: skip
@@ -320,19 +319,17 @@ class TrialRunner:
         """Train and test; with ``--scalarize`` report each checkpoint as it appears and stop a pruned trial."""
         log_folder = trial_dir / "logs"
         log_path = trial_dir / "train.log"
-        with open(log_path, "w") as log:
-            process = subprocess.Popen(self.command(conf_file, log_folder), cwd=trial_dir, stdout=log,
-                                       stderr=subprocess.STDOUT, preexec_fn=training_preexec)  # fmt: skip
-            try:
-                reported = 0
-                while process.poll() is None:
-                    time.sleep(POLL_SECONDS)
-                    if self.args.scalarize:
-                        reported = self.report(trial, log_folder, reported)
-            finally:
-                stop(process)
-        if process.returncode != 0:
-            raise TrialFailed(f"training exited with code {process.returncode}: {last_error_line(log_path)} (log: {log_path})")
+        reported = 0
+
+        def report_checkpoints() -> None:
+            nonlocal reported
+            reported = self.report(trial, log_folder, reported)
+
+        returncode = processes.run_training(self.train_args(conf_file, log_folder), log_path, cwd=trial_dir,
+                                            on_poll=report_checkpoints if self.args.scalarize else None,
+                                            poll_seconds=POLL_SECONDS)  # fmt: skip
+        if returncode != 0:
+            raise TrialFailed(f"training exited with code {returncode}: {last_error_line(log_path)} (log: {log_path})")
         checkpoints = read_checkpoints(log_folder)
         if len(checkpoints) < self.args.n_checkpoints:
             done = f"{len(checkpoints)} of {self.args.n_checkpoints}"
@@ -370,34 +367,15 @@ def study_settings(args: argparse.Namespace) -> dict[str, Any]:
             "min_success": args.min_success}  # fmt: skip
 
 
-#: Optuna >= 5 takes constraints from ``Trial.set_constraint`` (``constraints_func`` is deprecated there); Optuna 4
-#: only from the sampler's ``constraints_func``.
-HAS_SET_CONSTRAINT = hasattr(optuna.trial.Trial, "set_constraint")
-
-
 def set_success_constraint(trial: optuna.Trial, success_rate: float, min_success: float) -> None:
-    """Feasible when ``success_rate >= min_success`` (a constraint value <= 0)."""
-    if HAS_SET_CONSTRAINT:
-        trial.set_constraint("success_rate", min_success - success_rate)
-
-
-def make_constraints(min_success: float):
-    """Optuna 4's ``constraints_func`` (``None`` on Optuna >= 5): the same constraint as ``set_success_constraint``."""
-    if HAS_SET_CONSTRAINT:
-        return None
-
-    def constraints(trial: FrozenTrial) -> tuple[float]:
-        return (min_success - float(trial.user_attrs.get("success_rate", 0.0)),)
-
-    return constraints
+    """Feasible when ``success_rate >= min_success`` (a constraint value <= 0; NSGA-II and TPE read it)."""
+    trial.set_constraint("success_rate", min_success - success_rate)
 
 
 def make_sampler(args: argparse.Namespace) -> optuna.samplers.BaseSampler:
-    constraints = make_constraints(args.min_success)
     if args.scalarize:
-        return optuna.samplers.TPESampler(seed=args.sampler_seed, constraints_func=constraints)
-    return optuna.samplers.NSGAIISampler(population_size=args.population_size, seed=args.sampler_seed,
-                                         constraints_func=constraints)  # fmt: skip
+        return optuna.samplers.TPESampler(seed=args.sampler_seed)
+    return optuna.samplers.NSGAIISampler(population_size=args.population_size, seed=args.sampler_seed)
 
 
 def open_study(args: argparse.Namespace, storage: optuna.storages.BaseStorage) -> optuna.Study:
@@ -451,11 +429,10 @@ def recover_finished_trials(study: optuna.Study, args: argparse.Namespace) -> No
             continue
         values = [scalarized(metrics, args.objective_weights, duration)] if args.scalarize else [
             metrics[key] for key in OBJECTIVE_KEYS]  # fmt: skip
-        feasibility = {"success_rate": args.min_success - metrics["success_rate"]}
-        constraint = {"constraints": feasibility} if HAS_SET_CONSTRAINT else {}
         study.add_trial(optuna.trial.create_trial(
             params=trial.params, distributions=trial.distributions, values=values,
-            user_attrs={**metrics, "trial_dir": trial_dir, "recovered_from_trial": trial.number}, **constraint))  # fmt: skip
+            user_attrs={**metrics, "trial_dir": trial_dir, "recovered_from_trial": trial.number},
+            constraints={"success_rate": args.min_success - metrics["success_rate"]}))  # fmt: skip
         print(f"Trial {trial.number}: its worker stopped after the training had finished; its result is recorded as "
               f"trial {len(study.trials) - 1}", flush=True)  # fmt: skip
 
@@ -475,17 +452,18 @@ def check_settings(study: optuna.Study, settings: dict[str, Any]) -> None:
 
 
 def trials_table(study: optuna.Study, paper: dict[str, float]) -> pd.DataFrame:
-    """One row per trial: state, weights (``w_<name>``), whether they are the paper's, metrics and error."""
-    rows = []
-    for trial in study.get_trials(deepcopy=False):
-        is_paper = set(trial.params) == set(paper) and all(math.isclose(trial.params[k], v) for k, v in paper.items())
-        row: dict[str, Any] = {"number": trial.number, "state": trial.state.name, "paper_weights": is_paper}
-        row.update({f"w_{name}": value for name, value in trial.params.items()})
-        row.update({key: value for key, value in trial.user_attrs.items() if key != "trial_dir"})
-        if trial.values is not None and len(trial.values) == 1:
-            row["scalarized"] = trial.values[0]
-        rows.append(row)
-    return pd.DataFrame(rows, columns=None if rows else ["number", "state", "paper_weights"])
+    """One row per trial (Optuna's ``trials_dataframe``): state, weights (``w_<name>``), whether they are the paper's,
+    metrics and error (the user attributes) and, with ``--scalarize``, the objective (``scalarized``)."""
+    frame = study.trials_dataframe(attrs=("number", "state", "params", "user_attrs", "value"))
+    if frame.empty:
+        return pd.DataFrame(columns=["number", "state", "paper_weights"])
+    frame = frame.drop(columns=[c for c in frame if c.startswith("values_") or c == "user_attrs_trial_dir"])
+    frame = frame.rename(columns=lambda c: "scalarized" if c.startswith("value") else
+                         c.replace("params_", "w_", 1).removeprefix("user_attrs_"))  # fmt: skip
+    weights = frame[[f"w_{name}" for name in paper if f"w_{name}" in frame]]
+    is_paper = np.isclose(weights.to_numpy(dtype=float), [paper[c[2:]] for c in weights]).all(axis=1)
+    frame.insert(2, "paper_weights", is_paper & (len(weights.columns) == len(paper)))
+    return frame
 
 
 def non_dominated(points: np.ndarray) -> np.ndarray:
@@ -497,17 +475,17 @@ def non_dominated(points: np.ndarray) -> np.ndarray:
     return keep
 
 
-def pareto_front(table: pd.DataFrame, min_success: float) -> pd.DataFrame:
-    """The non-dominated completed trials among the feasible ones (among all completed ones when none is feasible)."""
+def pareto_front(study: optuna.Study, table: pd.DataFrame) -> pd.DataFrame:
+    """The feasible completed trials on the Pareto front (Optuna's ``best_trials``), the knee point marked; the
+    non-dominated trials among all completed ones when no trial is feasible or the study is scalarised."""
     if table.empty or "success_rate" not in table:
         return table.iloc[0:0]
-    done = table[table["state"] == "COMPLETE"].copy()
-    done["feasible"] = done["success_rate"] >= min_success
-    candidates = done[done["feasible"]] if done["feasible"].any() else done
-    if candidates.empty:
-        return candidates
-    front = candidates[non_dominated(candidates[list(OBJECTIVE_KEYS)].to_numpy(dtype=float))].copy()
-    front["knee"] = False
+    done = table[table["state"] == "COMPLETE"]
+    best = [trial.number for trial in study.best_trials] if len(study.directions) > 1 else []
+    front = done[done["number"].isin(best)] if best else done[non_dominated(done[list(OBJECTIVE_KEYS)].to_numpy(float))]
+    if front.empty:
+        return front
+    front = front.assign(knee=False)
     front.loc[knee_point(front), "knee"] = True
     return front.sort_values("completion_time")
 
@@ -598,7 +576,7 @@ def write_outputs(study: optuna.Study, args: argparse.Namespace, base: dict[str,
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     table = trials_table(study, paper_weights(args.env))
-    front = pareto_front(table, args.min_success)
+    front = pareto_front(study, table)
     if not table.empty and "success_rate" in table:
         table["feasible"] = table["success_rate"] >= args.min_success
     table.to_csv(out / "trials.csv", index=False)
@@ -624,7 +602,7 @@ def write_outputs(study: optuna.Study, args: argparse.Namespace, base: dict[str,
 
 def make_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
-        prog="python -m sb3_quadq.tune_rewards",
+        prog="python -m sb3_quadq.experiments.tune_rewards",
         description="Tune the Table 1 reward weights with Optuna on weight-independent driving metrics.",
     )
     parser.add_argument("--env", required=True, choices=sorted(ENV_IDS), help="the task")
@@ -710,8 +688,6 @@ def check_args(parser: argparse.ArgumentParser, args: argparse.Namespace) -> Non
             parser.error(f"{flag} must be >= {low}, got {value}")
     if not 0.0 <= args.min_success <= 1.0:
         parser.error(f"--min-success must be in [0, 1], got {args.min_success}")
-    from sb3_quadq.zoo import default_config_file
-
     args.conf_file = Path(args.conf_file) if args.conf_file else default_config_file(args.algo)
     if not args.conf_file.is_file():
         parser.error(f"--conf-file {args.conf_file} does not exist")
@@ -755,7 +731,7 @@ def claim_out_folder(out: Path, study_name: str) -> None:
 
 
 def main(argv: list[str] | None = None) -> None:
-    """``python -m sb3_quadq.tune_rewards``: run ``--n-trials`` trials of the study, then write the outputs."""
+    """``python -m sb3_quadq.experiments.tune_rewards``: run ``--n-trials`` trials of the study, then write the outputs."""
     args = parse_args(sys.argv[1:] if argv is None else argv)
     Path(args.out).mkdir(parents=True, exist_ok=True)
     claim_out_folder(Path(args.out), args.study_name)

@@ -1,7 +1,7 @@
 """The comparison matrix: its entries (algorithm + ablation), its runs and where each run keeps its record.
 
-Shared by :mod:`sb3_quadq.compare` (which runs the matrix) and :mod:`sb3_quadq.report` (which reads it), so that
-imports go one way: compare -> report -> matrix.
+Shared by :mod:`~sb3_quadq.experiments.compare` (which runs the matrix) and :mod:`~sb3_quadq.experiments.report`
+(which reads it), so that imports go one way: compare -> report -> matrix -> run_folder.
 """
 
 from __future__ import annotations
@@ -12,6 +12,8 @@ import subprocess
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
+
+from sb3_quadq.run_folder import RunFolder
 
 RUN_FILE = "run.json"
 
@@ -52,13 +54,24 @@ class Run:
         """The ``-f`` folder of the run's train.py."""
         return out / "runs" / self.name / self.env / f"seed{self.seed}"
 
-    def run_dir(self, out: Path) -> Path | None:
+    def run_folder(self, out: Path) -> RunFolder | None:
         """The train.py run folder (``<algo>/<env>_<id>``), or ``None`` before the run created it."""
-        found = sorted(self.log_folder(out).glob(f"{self.entry.algo}/{self.env}_*"), key=lambda p: p.stat().st_mtime)
+        found = RunFolder.find(self.log_folder(out), algo=self.entry.algo, env=self.env)
         return found[-1] if found else None
+
+    def run_dir(self, out: Path) -> Path | None:
+        """The path of :meth:`run_folder`."""
+        folder = self.run_folder(out)
+        return None if folder is None else folder.path
 
     def __str__(self) -> str:
         return f"{self.name}/{self.env}/seed{self.seed}"
+
+    @classmethod
+    def parse(cls, text: str) -> Run:
+        """The run of its ``str``: ``NAME/ENV/seedS``."""
+        name, env, seed = text.split("/")
+        return cls(name, env, int(seed.removeprefix("seed")))
 
 
 def read_run_file(run: Run, out: Path) -> dict[str, Any]:

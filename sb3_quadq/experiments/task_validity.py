@@ -4,7 +4,7 @@ Runs each of :data:`sb3_quadq.envs.reference_policies.REFERENCE_POLICIES` on the
 evaluation uses (episode i starts from ``reset(seed=1_000_000 + i)``) and prints a Markdown table: success,
 collisions, each ending, percentiles of the smallest TTC and gap, and the return::
 
-    python -m sb3_quadq.task_validity --env RampMerge-v1 --episodes 100
+    python -m sb3_quadq.experiments.task_validity --env RampMerge-v1 --episodes 100
 
 "success (commanded)" (shown where some episodes had no command: the lane change's lane keeping) is the success
 over the episodes in which the decision module issued its command, with their number. A task is useful only when
@@ -24,8 +24,9 @@ import pandas as pd
 
 import sb3_quadq  # noqa: F401  (registers the envs)
 from sb3_quadq.envs.reference_policies import REFERENCE_POLICIES, ReferencePolicy
-from sb3_quadq.evaluation import commanded_success, run_test_episodes
-from sb3_quadq.results import commanded_cell
+from sb3_quadq.evaluation import run_test_episodes
+from sb3_quadq.experiments.results import commanded_cell, markdown
+from sb3_quadq.run_folder import commanded_success
 
 SCENARIO_SEED = 1_000_000
 
@@ -56,25 +57,22 @@ def validity_table(episodes: pd.DataFrame) -> str:
     """Markdown table of :func:`evaluate_reference_policies`' rows, one line per policy."""
     reasons = sorted(set(episodes["termination_reason"]) - {"success", "collision"})
     commanded = "commanded" in episodes and not episodes["commanded"].astype(float).gt(0.5).all()
-    header = ["policy", "success", *(["success (commanded)"] if commanded else []), "collisions", *reasons,
-              "min TTC p10 / p50 [s]", "min gap p10 / p50 [m]", "return"]  # fmt: skip
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    rows = []
     for name, group in episodes.groupby("policy", sort=False):
         share = group["termination_reason"].value_counts(normalize=True) * 100
         ttc = np.percentile(group["min_ttc"], [10, 50], method="lower")  # "lower": inf (never closing) stays inf
         gap = np.percentile(group["min_gap"], [10, 50], method="lower")
-        cells = [
-            name,
-            f"{100 * group['is_success'].mean():.0f} %",
-            *([commanded_column(group)] if commanded else []),
-            f"{100 * group['crashed'].mean():.0f} %",
-            *(f"{share.get(reason, 0.0):.0f} %" for reason in reasons),
-            f"{ttc[0]:.2f} / {ttc[1]:.2f}",
-            f"{gap[0]:.1f} / {gap[1]:.1f}",
-            f"{group['return'].mean():.1f} ± {group['return'].std():.1f}",
-        ]
-        lines.append("| " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
+        rows.append({
+            "policy": name,
+            "success": f"{100 * group['is_success'].mean():.0f} %",
+            **({"success (commanded)": commanded_column(group)} if commanded else {}),
+            "collisions": f"{100 * group['crashed'].mean():.0f} %",
+            **{reason: f"{share.get(reason, 0.0):.0f} %" for reason in reasons},
+            "min TTC p10 / p50 [s]": f"{ttc[0]:.2f} / {ttc[1]:.2f}",
+            "min gap p10 / p50 [m]": f"{gap[0]:.1f} / {gap[1]:.1f}",
+            "return": f"{group['return'].mean():.1f} ± {group['return'].std():.1f}",
+        })  # fmt: skip
+    return markdown(pd.DataFrame(rows)) + "\n"
 
 
 def commanded_column(group: pd.DataFrame) -> str:

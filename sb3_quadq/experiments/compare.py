@@ -1,7 +1,7 @@
 """
 QuadQ against DDPG, TD3 and SAC, side by side: one command runs the matrix and writes the report.
 
-    python -m sb3_quadq.compare --algos quadq ddpg td3 sac quadq-mlp quadq-no-pretrain \\
+    python -m sb3_quadq.experiments.compare --algos quadq ddpg td3 sac quadq-mlp quadq-no-pretrain \\
         --envs RampMerge-v1 LaneChange-v0 --seeds 0 1 2 --out reports/NAME
 
 Every run is a ``train.py`` run with the committed zoo config of its algorithm (``--conf-file ALGO=PATH`` picks
@@ -16,7 +16,7 @@ Rerunning the same command skips finished runs and retries the others: an interr
 checkpoint (``train.py --resume``), a run with no checkpoint starts over. One failing run does not stop the others.
 Ctrl-C stops the running trainings (each runs in its own session, so they resume from their last checkpoint) and
 starts no queued run; the command then exits with 130.
-``--report-only`` re-renders the report (:mod:`sb3_quadq.report`) from the runs in ``OUT``.
+``--report-only`` re-renders the report (:mod:`sb3_quadq.experiments.report`) from the runs in ``OUT``.
 
 Runs go to a local pool of ``--n-jobs`` processes (one torch thread each), or with ``--backend ray`` to a Ray cluster
 (``--address``, default: a local Ray instance) as tasks of one CPU each. With several machines ``OUT`` must be a
@@ -27,13 +27,12 @@ from __future__ import annotations
 
 import argparse
 import concurrent.futures
+import dataclasses
 import json
 import os
 import shlex
 import shutil
-import subprocess
 import sys
-import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -41,10 +40,9 @@ from typing import Any
 
 import yaml
 
-from sb3_quadq import report
-from sb3_quadq.evaluation import read_state
-from sb3_quadq.matrix import ENTRIES, RUN_FILE, Entry, Run, code_commit, read_run_file
-from sb3_quadq.processes import stop, training_preexec
+from sb3_quadq.experiments import processes, report
+from sb3_quadq.experiments.matrix import ENTRIES, RUN_FILE, Entry, Run, code_commit, read_run_file
+from sb3_quadq.zoo import default_config_file
 
 __all__ = ["ENTRIES", "RUN_FILE", "Entry", "Run", "Settings", "code_commit", "main", "read_run_file"]
 
@@ -63,7 +61,7 @@ class Settings:
     hyperparams: list[str]
 
     def as_dict(self) -> dict[str, Any]:
-        return dict(self.__dict__)
+        return dataclasses.asdict(self)
 
 
 # -- the command of one run ------------------------------------------------------------------------------------------
@@ -87,10 +85,10 @@ def hyperparam_args(run: Run, conf_file: Path, common: list[str]) -> list[str]:
     return ["-params", *params] if params else []
 
 
-def train_command(run: Run, out: Path, settings: Settings, resume: Path | None = None) -> list[str]:
-    """The train.py command line of a run (``python -m sb3_quadq.zoo`` is train.py)."""
+def train_args(run: Run, out: Path, settings: Settings, resume: Path | None = None) -> list[str]:
+    """train.py's arguments for a run."""
     conf_file = Path(settings.conf_files[run.entry.algo])
-    command = [sys.executable, "-m", "sb3_quadq.zoo", "--algo", run.entry.algo, "--env", run.env,
+    command = ["--algo", run.entry.algo, "--env", run.env,
                "--seed", str(run.seed), "-f", str(run.log_folder(out)), "--conf-file", str(conf_file),
                "--num-threads", "1", "--n-checkpoints", str(settings.n_checkpoints),
                "--checkpoint-episodes", str(settings.checkpoint_episodes), "--log-interval", "-1"]  # fmt: skip
@@ -100,6 +98,11 @@ def train_command(run: Run, out: Path, settings: Settings, resume: Path | None =
     if resume is not None:
         command += ["--resume", str(resume)]
     return command
+
+
+def train_command(run: Run, out: Path, settings: Settings, resume: Path | None = None) -> list[str]:
+    """The train.py command line of a run."""
+    return processes.training_command(train_args(run, out, settings, resume))
 
 
 def is_finished(run: Run, out: Path, settings: Settings) -> bool:
@@ -114,25 +117,6 @@ def is_finished(run: Run, out: Path, settings: Settings) -> bool:
     return True
 
 
-class _Trainings:
-    """The train.py processes this invocation has running, so that a Ctrl-C can stop them all."""
-
-    def __init__(self) -> None:
-        self.lock = threading.Lock()
-        self.processes: set[subprocess.Popen] = set()
-        self.stopping = False
-
-    def stop_all(self) -> None:
-        with self.lock:
-            self.stopping = True
-            processes = list(self.processes)
-        for process in processes:
-            stop(process)
-
-
-_TRAININGS = _Trainings()
-
-
 def execute(run: Run, out: Path, settings: Settings) -> dict[str, Any]:
     """Train one run to the end (resuming it when it has a checkpoint); returns its ``run.json`` record."""
     folder = run.log_folder(out)
@@ -142,43 +126,37 @@ def execute(run: Run, out: Path, settings: Settings) -> dict[str, Any]:
         print(f"[compare] {run} is still being trained by pid {previous['pid']} (an earlier invocation); "
               "wait for it or kill it, then rerun", flush=True)  # fmt: skip
         return {**previous, "status": "failed", "returncode": None}
-    run_dir = run.run_dir(out)
-    resume = run_dir if run_dir is not None and read_state(run_dir) is not None else None
+    run_folder = run.run_folder(out)
+    resume = run_folder.path if run_folder is not None and run_folder.state is not None else None
     if resume is None and folder.exists():
         shutil.rmtree(folder)  # no checkpoint to go on from: start over, so the folder holds one run
     folder.mkdir(parents=True, exist_ok=True)
-    command = train_command(run, out, settings, resume)
-    record = {"run": str(run), "status": "running", "command": shlex.join(command), "settings": settings.as_dict(),
-              "attempts": previous.get("attempts", 0) + 1, "host": os.uname().nodename, "commit": code_commit(),
-              "started": time.time()}  # fmt: skip
+    args = train_args(run, out, settings, resume)
+    record = {"run": str(run), "status": "running", "command": shlex.join(processes.training_command(args)),
+              "settings": settings.as_dict(), "attempts": previous.get("attempts", 0) + 1, "host": os.uname().nodename,
+              "commit": code_commit(), "started": time.time()}  # fmt: skip
     write_run_file(folder, record)
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "SDL_VIDEODRIVER": "dummy", "MPLBACKEND": "Agg"}
     start = time.monotonic()
-    with open(folder / TRAIN_LOG, "a") as log:
-        log.write(f"$ {shlex.join(command)}\n")
-        log.flush()
-        with _TRAININGS.lock:  # a Ctrl-C stops either this training or, if it came first, its start
-            if _TRAININGS.stopping:
-                record.update(status="failed", returncode=None, finished=time.time())
-                write_run_file(folder, record)
-                return record
-            process = subprocess.Popen(command, stdout=log, stderr=subprocess.STDOUT, env=env, preexec_fn=training_preexec)
-            _TRAININGS.processes.add(process)
+    started: list = []
+
+    def on_start(process) -> None:
+        started.append(process)
         write_run_file(folder, {**record, "pid": process.pid, "log_folder": str(folder)})
-        try:
-            returncode = process.wait()
-        except KeyboardInterrupt:  # a Ray task cancelled by its driver's Ctrl-C
-            stop(process)
-            returncode = process.returncode
-        finally:
-            with _TRAININGS.lock:
-                _TRAININGS.processes.discard(process)
-    run_dir = run.run_dir(out)
-    state = read_state(run_dir) if run_dir is not None else None
+
+    try:
+        returncode = processes.run_training(args, folder / TRAIN_LOG, on_start=on_start, poll_seconds=1.0)
+    except processes.TrainingStopped:  # a Ctrl-C came before the start
+        record.update(status="failed", returncode=None, finished=time.time())
+        write_run_file(folder, record)
+        return record
+    except KeyboardInterrupt:  # a Ray task cancelled by its driver's Ctrl-C: the training is stopped
+        returncode = started[0].returncode if started else None
+    run_folder = run.run_folder(out)
+    state = run_folder.state if run_folder is not None else None
     complete = state is not None and state["completed"] == state["n_checkpoints"]
     record.update(status="done" if returncode == 0 and complete else "failed", returncode=returncode,
                   wall_seconds=previous.get("wall_seconds", 0.0) + time.monotonic() - start, finished=time.time(),
-                  run_dir=str(run_dir.relative_to(out)) if run_dir is not None else None)  # fmt: skip
+                  run_dir=str(run_folder.path.relative_to(out)) if run_folder is not None else None)  # fmt: skip
     write_run_file(folder, record)
     return record
 
@@ -254,11 +232,11 @@ def run_local(runs: list[Run], out: Path, settings: Settings, n_jobs: int, progr
     except KeyboardInterrupt:
         # Queued runs must not start: the pool would otherwise run every one of them before exiting.
         pool.shutdown(wait=False, cancel_futures=True)
-        _TRAININGS.stop_all()
+        processes.stop_all()
         raise
     finally:
         pool.shutdown(wait=True)
-        _TRAININGS.stopping = False  # every worker is done: a later invocation in this process starts its runs
+        processes.allow_starts()  # every worker is done: a later invocation in this process starts its runs
 
 
 def run_ray(runs: list[Run], out: Path, settings: Settings, address: str | None, progress: Progress) -> None:
@@ -303,7 +281,8 @@ def _wait_ray(refs: dict, out: Path, progress: Progress) -> None:
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(
-        prog="python -m sb3_quadq.compare", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+        prog="python -m sb3_quadq.experiments.compare", description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--algos", nargs="+", default=["quadq", "ddpg", "td3", "sac"], help=f"among {list(ENTRIES)}")
     parser.add_argument("--envs", nargs="+", default=["RampMerge-v1", "LaneChange-v0"])
@@ -340,8 +319,6 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 
 
 def conf_files(parser: argparse.ArgumentParser, items: list[str], algos: set[str]) -> dict[str, str]:
-    from sb3_quadq.zoo import default_config_file
-
     files = {algo: str(default_config_file(algo)) for algo in sorted(algos)}
     for item in items:
         algo, sep, path = item.partition("=")
@@ -372,8 +349,9 @@ def main(argv: list[str] | None = None) -> None:
         progress = Progress(len(runs), len(runs) - len(todo), n_workers)
         print(f"[compare] {len(runs)} runs, {len(runs) - len(todo)} finished before, {len(todo)} to run "
               f"({args.backend} backend)", flush=True)  # fmt: skip
-        invocation = {"command": shlex.join(["python", "-m", "sb3_quadq.compare", *(sys.argv[1:] if argv is None else argv)]),
-                      "time": time.time(), "settings": settings.as_dict(), "backend": args.backend}  # fmt: skip
+        command = ["python", "-m", "sb3_quadq.experiments.compare", *(sys.argv[1:] if argv is None else argv)]
+        invocation = {"command": shlex.join(command), "time": time.time(), "settings": settings.as_dict(),
+                      "backend": args.backend, "runs": [str(run) for run in runs]}  # fmt: skip
         history = out / "invocations.jsonl"
         with open(history, "a") as f:
             f.write(json.dumps(invocation) + "\n")

@@ -1,5 +1,6 @@
 """
-The comparison report of :mod:`sb3_quadq.compare`: ``report.html``, ``report.md``, ``results.csv``, ``figures/*.png``.
+The comparison report of :mod:`~sb3_quadq.experiments.compare`: ``report.html``, ``report.md``, ``results.csv``,
+``figures/*.png``.
 
 - ``results.csv``: one row per algorithm × env × seed × checkpoint (means over the checkpoint's test episodes), with
   ``success_rate_commanded`` over the episodes in which the env's decision module issued its command and their
@@ -16,14 +17,11 @@ The comparison report of :mod:`sb3_quadq.compare`: ``report.html``, ``report.md`
 
 from __future__ import annotations
 
-import argparse
 import html
 import importlib.metadata
 import json
 import os
 import platform
-import shlex
-import shutil
 import time
 import warnings
 from pathlib import Path
@@ -38,25 +36,16 @@ import numpy as np
 import pandas as pd
 
 from sb3_quadq import plots
-from sb3_quadq.evaluation import METRICS_FILE, TRACES_FILE, commanded_success, read_state
-from sb3_quadq.matrix import ENTRIES, RUN_FILE, Run, code_commit, read_run_file
+from sb3_quadq.experiments.matrix import ENTRIES, RUN_FILE, Run, code_commit, read_run_file
+from sb3_quadq.experiments.results import markdown
+from sb3_quadq.run_folder import SUMMARY_COLUMNS, checkpoint_summary
 
 REPS = 2000  # bootstrap resamples
 SUCCESS_THRESHOLD = 0.9  # "env steps to first reach 90 % success"
 PACKAGES = ("sb3-quadq", "stable-baselines3", "sb3-contrib", "rl-zoo3", "torch", "gymnasium", "highway-env", "numpy",
             "pandas", "rliable", "matplotlib", "optuna", "ray")  # fmt: skip
-METRIC_COLUMNS = {  # results.csv column: (checkpoint_metrics.csv column, aggregation over the test episodes)
-    "return_mean": ("return", "mean"),
-    "return_std": ("return", "std"),
-    "success_rate": ("is_success", "mean"),
-    "collision_rate": ("crashed", "mean"),
-    "rms_jerk": ("rms_jerk", "mean"),
-    "mean_abs_long_acc": ("mean_abs_long_acc", "mean"),
-    "mean_abs_lat_acc": ("mean_abs_lat_acc", "mean"),
-    "completion_time": ("completion_time", "mean"),  # NaN for episodes that did not succeed
-}
-# results.csv columns from the episodes' ``commanded`` flag (lane change: episodes without a command are lane keeping,
-# a success for the zero action), so the report can show success over the commanded episodes next to the overall one.
+# results.csv columns: the means of :data:`SUMMARY_COLUMNS`, then the success over the episodes with the decision
+# module's command (lane change: the others are lane keeping, a success for the zero action) and their number.
 COMMANDED_COLUMNS = ("success_rate_commanded", "commanded_episodes")
 
 
@@ -79,16 +68,11 @@ def run_order(run: Run) -> tuple[str, int, int]:
 
 
 def planned_runs(out: Path) -> list[Run]:
-    """The matrix of the last ``compare`` invocation on ``out`` (runs not started yet included)."""
+    """The matrix of the last ``compare`` invocation on ``out`` (runs not started yet included), from its record."""
     history = out / "invocations.jsonl"
     lines = [line for line in history.read_text().splitlines() if line.strip()] if history.is_file() else []
-    if not lines:
-        return []
-    parser = argparse.ArgumentParser(add_help=False)
-    for flag in ("--algos", "--envs", "--seeds"):
-        parser.add_argument(flag, nargs="+", default=[])
-    args, _ = parser.parse_known_args(shlex.split(json.loads(lines[-1])["command"]))
-    return [Run(name, env, int(seed)) for seed in args.seeds for env in args.envs for name in args.algos if name in ENTRIES]
+    runs = json.loads(lines[-1]).get("runs", []) if lines else []
+    return [run for run in map(Run.parse, runs) if run.name in ENTRIES]
 
 
 def collect(out: Path) -> tuple[pd.DataFrame, pd.DataFrame, dict[Run, pd.DataFrame]]:
@@ -97,68 +81,33 @@ def collect(out: Path) -> tuple[pd.DataFrame, pd.DataFrame, dict[Run, pd.DataFra
     runs = sorted(set(discover_runs(out)) | set(planned_runs(out)), key=run_order)
     for run in runs:
         record = read_run_file(run, out)
-        run_dir = run.run_dir(out)
-        state = read_state(run_dir) if run_dir is not None else None
-        timing = _json(run_dir / "timing.json") if run_dir is not None else {}
-        train_seconds = timing.get("train_seconds")
+        folder = run.run_folder(out)
+        state = folder.state if folder is not None else None
+        timing = folder.timing if folder is not None else {}
         info = {"algo": run.name, "env": run.env, "seed": run.seed, "status": record.get("status", "not started"),
                 "checkpoints": f"{state['completed']}/{state['n_checkpoints']}" if state else "0",
                 "timesteps": state["timesteps"] if state else 0,
                 # train.py's own clock sums every attempt up to its last checkpoint; run.json's misses killed attempts
                 "wall_seconds": timing.get("wall_seconds", record.get("wall_seconds", np.nan)),
-                "train_steps_per_s": state["timesteps"] / train_seconds if state and train_seconds else np.nan,
+                "train_steps_per_s": folder.train_steps_per_s if folder is not None else np.nan,
                 "eval_share": timing.get("eval_share", np.nan), "host": record.get("host"), "commit": record.get("commit"),
                 "command": record.get("command", "")}  # fmt: skip
         run_rows.append(info)
-        if state is None or not (run_dir / METRICS_FILE).is_file():
+        checkpoints = folder.checkpoints() if state is not None else {}
+        if not checkpoints:
             continue
-        metrics = pd.read_csv(run_dir / METRICS_FILE)
-        metrics = metrics[metrics["checkpoint"] <= state["completed"]]
-        problem = incomplete_results(metrics, state)
+        problem = folder.incomplete()
         if problem:  # scored on what is left it would move every statistic: excluded, and said so
             info["status"] = f"excluded: {problem}"
             continue
-        for (checkpoint, timesteps), episodes in metrics.groupby(["checkpoint", "timesteps"]):
-            row = {"algo": run.name, "env": run.env, "seed": run.seed, "checkpoint": checkpoint, "timesteps": timesteps,
-                   "episodes": len(episodes)}  # fmt: skip
-            row.update({name: episodes[column].agg(how) for name, (column, how) in METRIC_COLUMNS.items()})
-            row.update(zip(COMMANDED_COLUMNS, _commanded(episodes), strict=True))
-            row.update(wall_seconds=info["wall_seconds"], train_steps_per_s=info["train_steps_per_s"])
+        for checkpoint, episodes in checkpoints.items():
+            row = {"algo": run.name, "env": run.env, "seed": run.seed, "checkpoint": checkpoint,
+                   "timesteps": int(episodes["timesteps"].iloc[0]), **checkpoint_summary(episodes),
+                   "wall_seconds": info["wall_seconds"], "train_steps_per_s": info["train_steps_per_s"]}  # fmt: skip
             rows.append(row)
         if info["status"] == "done":
-            finals[run] = metrics[metrics["checkpoint"] == state["completed"]].sort_values("episode")
+            finals[run] = checkpoints[state["completed"]].sort_values("episode")
     return pd.DataFrame(rows), pd.DataFrame(run_rows), finals
-
-
-def incomplete_results(metrics: pd.DataFrame, state: dict[str, Any]) -> str:
-    """What is missing or not finite in a run's test results (``""``: every scenario at every completed checkpoint).
-
-    :param metrics: the run's ``checkpoint_metrics.csv`` up to its last completed checkpoint
-    :param state: its checkpoint state (``read_state``)
-    """
-    n_episodes = state.get("n_eval_episodes", metrics["episode"].max() + 1 if len(metrics) else 0)  # older states lack it
-    expected = set(range(int(n_episodes)))
-    for checkpoint in range(1, int(state["completed"]) + 1):
-        episodes = metrics[metrics["checkpoint"] == checkpoint]
-        found = set(episodes["episode"].astype(int))
-        if found != expected:
-            return (f"{METRICS_FILE} has {len(found & expected)} of the {len(expected)} test episodes of checkpoint "
-                    f"{checkpoint}")  # fmt: skip
-        if not np.isfinite(episodes["return"].astype(float)).all():
-            return f"{METRICS_FILE} has a non-finite test return at checkpoint {checkpoint}"
-    return ""
-
-
-def _commanded(episodes: pd.DataFrame) -> tuple[float, float]:
-    """Success rate over the commanded episodes and their number; NaN, NaN where the runs predate the column."""
-    if "commanded" not in episodes or episodes["commanded"].isna().all():
-        return np.nan, np.nan
-    rate, count = commanded_success(episodes["is_success"], episodes["commanded"])
-    return rate, float(count)
-
-
-def _json(path: Path) -> dict[str, Any]:
-    return json.loads(path.read_text()) if path.is_file() else {}
 
 
 def score_matrix(finals: dict[Run, pd.DataFrame], env: str, algo: str) -> np.ndarray | None:
@@ -303,12 +252,6 @@ def _number(value: float, digits: int) -> str:
     return "–" if pd.isna(value) else f"{value:,.{digits}f}"
 
 
-def markdown_table(frame: pd.DataFrame) -> str:
-    cells = [[str(value).replace("|", "\\|") for value in row] for row in frame.itertuples(index=False)]
-    lines = ["| " + " | ".join(frame.columns) + " |", "|" + "---|" * len(frame.columns)]
-    return "\n".join(lines + ["| " + " | ".join(row) + " |" for row in cells])
-
-
 # -- figures ---------------------------------------------------------------------------------------------------------
 
 
@@ -349,13 +292,14 @@ def plot_curves(env: str, results: pd.DataFrame, path: Path) -> Path:
 
 def plot_last_checkpoints(env: str, out: Path, runs: list[Run], path: Path) -> Path | None:
     """The paper's Fig. 6 panel of each algorithm's last checkpoint (its first seed), side by side."""
+    figure = plots.task_figure(env)
+    if figure is None:
+        return None
     panels = []
     for name in [n for n in ENTRIES if any(r.name == n and r.env == env for r in runs)]:
         run = min((r for r in runs if r.name == name and r.env == env), key=lambda r: r.seed)
-        run_dir = run.run_dir(out)
-        if run_dir is None or not (run_dir / TRACES_FILE).is_file():
-            continue
-        traces = pd.read_csv(run_dir / TRACES_FILE)
+        folder = run.run_folder(out)
+        traces = folder.traces() if folder is not None else pd.DataFrame()
         if not traces.empty:
             panels.append((run, traces[traces["checkpoint"] == traces["checkpoint"].max()]))
     if not panels:
@@ -364,17 +308,12 @@ def plot_last_checkpoints(env: str, out: Path, runs: list[Run], path: Path) -> P
     n_rows = -(-len(panels) // n_cols)
     fig, axes = plt.subplots(n_rows, n_cols, figsize=(6.2 * n_cols, 4.4 * n_rows), squeeze=False, sharey=True)
     for i, (ax, (run, traces)) in enumerate(zip(axes.flat, panels, strict=False)):
-        title = f"{ENTRIES[run.name].label}, seed {run.seed}, {int(traces['timesteps'].iloc[0]):,} steps"
-        if env.startswith("LaneChange"):
-            plots.plot_lane_change(traces, ax, title)
-        else:
-            plots.plot_ramp_merge(traces, ax, title, dt=0.1)
-            if i:  # the same test episodes in every panel: one legend says which colour is which
-                ax.get_legend().remove()
+        figure.draw(traces, ax, f"{ENTRIES[run.name].label}, seed {run.seed}, {int(traces['timesteps'].iloc[0]):,} steps")
+        if i and figure.one_legend:  # the same test episodes in every panel: one legend says which colour is which
+            ax.get_legend().remove()
     for ax in list(axes.flat)[len(panels) :]:
         ax.set_visible(False)
-    what = "lane-change trajectories" if env.startswith("LaneChange") else "ramp-merge acceleration profiles"
-    fig.suptitle(f"{env}: {what} at the last checkpoint (paper Fig. 6)")
+    fig.suptitle(f"{env}: {figure.what} at the last checkpoint (paper Fig. 6)")
     fig.tight_layout()
     return _save(fig, path)
 
@@ -431,7 +370,7 @@ def write_report(out: str | Path) -> list[Path]:
     results, runs, finals = collect(out)
     all_runs = discover_runs(out)
     if results.empty:
-        results = pd.DataFrame(columns=["algo", "env", "seed", "checkpoint", "timesteps", "episodes", *METRIC_COLUMNS,
+        results = pd.DataFrame(columns=["algo", "env", "seed", "checkpoint", "timesteps", "episodes", *SUMMARY_COLUMNS,
                                         *COMMANDED_COLUMNS])  # fmt: skip
     results.to_csv(out / "results.csv", index=False)
     written = [out / "results.csv"]
@@ -469,7 +408,7 @@ def settings_lines(info: dict[str, Any], runs: pd.DataFrame) -> list[str]:
 
 
 def excluded_lines(runs: pd.DataFrame) -> list[str]:
-    """One line per run left out because its test results are incomplete (see :func:`incomplete_results`)."""
+    """One line per run left out because its test results are incomplete (``RunFolder.incomplete``)."""
     excluded = runs[runs["status"].astype(str).str.startswith("excluded")] if len(runs) else runs
     return [f"Excluded from every table and figure: {r.algo} on {r.env}, seed {r.seed}: {r.status.removeprefix('excluded: ')}."
             for r in excluded.itertuples()]  # fmt: skip
@@ -489,7 +428,7 @@ def render_markdown(sections: list, runs: pd.DataFrame, info: dict[str, Any]) ->
     parts = ["# QuadQ against DDPG, TD3 and SAC", "", *[f"- {line}" for line in settings_lines(info, runs)], "",
              _STATISTICS_NOTE, ""]  # fmt: skip
     for env, table, figures in sections:
-        parts += [f"## {env}", "", markdown_table(table), ""]
+        parts += [f"## {env}", "", markdown(table), ""]
         parts += [f"![{env} {path.stem}]({path.as_posix()})" for path in figures] + [""]
     parts += ["## Reproducing", "", "Commands (in order):", ""]
     parts += [f"    {inv['command']}" for inv in info["invocations"]] + [""]
@@ -497,7 +436,7 @@ def render_markdown(sections: list, runs: pd.DataFrame, info: dict[str, Any]) ->
     parts += [f"- {line}" for line in code_lines(info, runs)]
     parts += [f"- Hardware: {info['hardware']}", "- Versions: " + ", ".join(f"{k} {v}" for k, v in info["versions"].items())]
     parts += [f"- Written: {info['written']}", "", "### Runs", ""]
-    parts += [markdown_table(run_table(runs)), ""]
+    parts += [markdown(run_table(runs)), ""]
     return "\n".join(parts)
 
 
@@ -561,37 +500,3 @@ pre {{ background: #f6f6f6; padding: 0.5em; white-space: pre-wrap; }}
 {body}
 </body></html>
 """
-
-
-# -- looking at it ---------------------------------------------------------------------------------------------------
-
-
-def check_in_chromium(report_html: str | Path, screenshot: str | Path | None = None, width: int = 1400) -> list[str]:
-    """
-    Open the report in headless Chromium (selenium + chromedriver) and return what a reader would see broken.
-
-    :return: problems: images that did not load, severe browser-console messages; empty when the page is fine
-    """
-    from selenium import webdriver
-    from selenium.webdriver.chrome.service import Service
-
-    options = webdriver.ChromeOptions()
-    for flag in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage", f"--window-size={width},1000"):
-        options.add_argument(flag)
-    options.binary_location = shutil.which("chromium") or shutil.which("chromium-browser") or ""
-    options.set_capability("goog:loggingPrefs", {"browser": "ALL"})
-    driver = webdriver.Chrome(options=options, service=Service(shutil.which("chromedriver")))
-    try:
-        driver.get(Path(report_html).resolve().as_uri())
-        broken = driver.execute_script(
-            "return Array.from(document.images).filter(i => !(i.complete && i.naturalWidth > 0)).map(i => i.src)"
-        )
-        problems = [f"image did not load: {src}" for src in broken]
-        problems += [f"console: {entry['message']}" for entry in driver.get_log("browser") if entry["level"] == "SEVERE"]
-        if screenshot is not None:
-            height = driver.execute_script("return document.documentElement.scrollHeight")
-            driver.set_window_size(width, min(int(height) + 100, 16000))
-            driver.save_screenshot(str(screenshot))
-        return problems
-    finally:
-        driver.quit()

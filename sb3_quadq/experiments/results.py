@@ -1,5 +1,5 @@
 """
-Summarise train.py runs into a Markdown table: ``python -m sb3_quadq.results LOG_FOLDER... [--readme README.md]``.
+Summarise train.py runs into a Markdown table: ``python -m sb3_quadq.experiments.results LOG_FOLDER... [--readme README.md]``.
 
 One row per run folder (``LOG_FOLDER/<algo>/<env>_<n>``) with a completed checkpoint evaluation: its config file and
 ``-params`` overrides, success and collision rate and mean test return at the last checkpoint (and the first, to show
@@ -11,23 +11,25 @@ numbers come from the runs.
 """
 
 import argparse
-import json
 import platform
 from pathlib import Path
 
 import pandas as pd
-import yaml
 
-from sb3_quadq.evaluation import METRICS_FILE, commanded_success, read_state
+from sb3_quadq.run_folder import RunFolder, checkpoint_summary
 
 BEGIN, END = "<!-- results:begin -->", "<!-- results:end -->"
 
 
-def run_args(run_dir: Path) -> dict:
-    """The command-line arguments the RL Zoo recorded in ``<run>/<env>/args.yml`` (empty when there is none)."""
-    for args_file in run_dir.glob("*/args.yml"):
-        return dict(yaml.load(args_file.read_text(), Loader=yaml.UnsafeLoader))
-    return {}
+def markdown(frame: pd.DataFrame) -> str:
+    """A Markdown table of the frame's cells as they are, ``|`` escaped.
+
+    Not ``DataFrame.to_markdown``: tabulate pads every cell to its column's width, so one changed number rewrites
+    every line of a committed table, and it needs tabulate for these five lines.
+    """
+    cells = [[str(value).replace("|", "\\|") for value in row] for row in frame.itertuples(index=False)]
+    lines = ["| " + " | ".join(map(str, frame.columns)) + " |", "|" + "---|" * len(frame.columns)]
+    return "\n".join(lines + ["| " + " | ".join(row) + " |" for row in cells])
 
 
 def config_label(args: dict) -> str:
@@ -37,66 +39,68 @@ def config_label(args: dict) -> str:
     return label + "".join(f", {key}={value}" for key, value in sorted(overrides.items()))
 
 
-def summarise_run(run_dir: Path) -> dict | None:
+def summarise_run(run: RunFolder) -> dict | None:
     """The summary row of one run folder, or ``None`` when it has no completed checkpoint."""
-    state = read_state(run_dir)
-    if state is None or not (run_dir / METRICS_FILE).is_file():
+    state, checkpoints = run.state, run.checkpoints()
+    if state is None or not checkpoints:
         return None
-    metrics = pd.read_csv(run_dir / METRICS_FILE)
-    first = metrics[metrics["checkpoint"] == metrics["checkpoint"].min()]
-    last = metrics[metrics["checkpoint"] == state["completed"]]
-    args = run_args(run_dir)
-    timing = json.loads((run_dir / "timing.json").read_text()) if (run_dir / "timing.json").is_file() else {}
-    train_seconds = timing.get("train_seconds", float("nan"))
-    known = "commanded" in last and last["commanded"].notna().any()  # runs from before the column have none
-    success_commanded, n_commanded = commanded_success(last["is_success"], last["commanded"]) if known else (float("nan"), 0)
+    first, last = checkpoint_summary(checkpoints[min(checkpoints)]), checkpoint_summary(checkpoints[state["completed"]])
+    args, timing = run.args, run.timing
     return {
-        "algo": args.get("algo", run_dir.parent.name),
-        "env": args.get("env", run_dir.name.rsplit("_", 1)[0]),
+        "algo": run.algo,
+        "env": run.env_id,
         "seed": args.get("seed"),
-        "run": run_dir.name,
+        "run": run.path.name,
         "config": config_label(args),
         "checkpoints": f"{state['completed']}/{state['n_checkpoints']}",
         "steps": state["timesteps"],
-        "success_last": 100 * last["is_success"].mean(),
-        "success_commanded_last": 100 * success_commanded,
-        "commanded_last": n_commanded if known else float("nan"),
-        "collision_last": 100 * last["crashed"].mean(),
-        "return_first": first["return"].mean(),
-        "return_last": last["return"].mean(),
+        "success_last": 100 * last["success_rate"],
+        "success_commanded_last": 100 * last["success_rate_commanded"],
+        "commanded_last": last["commanded_episodes"],
+        "collision_last": 100 * last["collision_rate"],
+        "return_first": first["return_mean"],
+        "return_last": last["return_mean"],
         "wall_minutes": timing.get("wall_seconds", float("nan")) / 60,
         "eval_share": 100 * timing.get("eval_share", float("nan")),
-        "train_steps_per_s": state["timesteps"] / train_seconds if train_seconds else float("nan"),
-        "episodes": len(last),
+        "train_steps_per_s": run.train_steps_per_s,
+        "episodes": last["episodes"],
     }
 
 
 def summarise(*log_folders: str | Path) -> pd.DataFrame:
-    runs = [run for folder in log_folders for run in sorted(Path(folder).glob("*/*_*")) if run.is_dir()]
-    rows = [summarise_run(run) for run in runs]
+    rows = [summarise_run(run) for run in RunFolder.find(*log_folders)]
     return pd.DataFrame([row for row in rows if row is not None])
 
 
 def markdown_table(summary: pd.DataFrame) -> str:
     if summary.empty:
         return "_No completed runs._\n"
-    header = ("| algo | config | env | seed | checkpoints | steps | success (last) | success commanded (last) "
-              "| collisions (last) | test return first → last | wall-clock | eval share | train steps/s |\n"
-              "|---|---|---|---|---|---|---|---|---|---|---|---|---|\n")  # fmt: skip
-    lines = [
-        f"| {r.algo} | {r.config} | {r.env} | {r.seed} | {r.checkpoints} | {r.steps} | {r.success_last:.0f} % "
-        f"| {commanded_cell(r.success_commanded_last, r.commanded_last)} | {r.collision_last:.0f} % "
-        f"| {r.return_first:.1f} → {r.return_last:.1f} | {r.wall_minutes:.1f} min | {r.eval_share:.0f} % "
-        f"| {r.train_steps_per_s:.0f} |"
+    table = pd.DataFrame([
+        {
+            "algo": r.algo,
+            "config": r.config,
+            "env": r.env,
+            "seed": r.seed,
+            "checkpoints": r.checkpoints,
+            "steps": r.steps,
+            "success (last)": f"{r.success_last:.0f} %",
+            "success commanded (last)": commanded_cell(r.success_commanded_last, r.commanded_last),
+            "collisions (last)": f"{r.collision_last:.0f} %",
+            "test return first → last": f"{r.return_first:.1f} → {r.return_last:.1f}",
+            "wall-clock": f"{r.wall_minutes:.1f} min",
+            "eval share": f"{r.eval_share:.0f} %",
+            "train steps/s": f"{r.train_steps_per_s:.0f}",
+        }
         for r in summary.sort_values(["env", "algo", "config", "seed"]).itertuples()
-    ]
+    ])  # fmt: skip
     episodes = int(summary["episodes"].iloc[0])
     note = (
         f"\nLast checkpoint tested on {episodes} fixed episodes per run; success commanded: over the episodes in which "
         f"the decision module issued its command (their number in brackets); machine: {platform.machine()}, "
-        f"{platform.python_implementation()} {platform.python_version()}. Written by `python -m sb3_quadq.results`.\n"
+        f"{platform.python_implementation()} {platform.python_version()}. Written by "
+        "`python -m sb3_quadq.experiments.results`.\n"
     )
-    return header + "\n".join(lines) + "\n" + note
+    return markdown(table) + "\n" + note
 
 
 def commanded_cell(rate: float, count: float) -> str:
@@ -124,7 +128,8 @@ def replace_block(path: Path, table: str, block: str = "results") -> None:
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(prog="python -m sb3_quadq.experiments.results", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
     parser.add_argument("log_folders", nargs="+", help="train.py's -f folder(s)")
     parser.add_argument("--readme", type=Path, default=None, help="file whose results block is replaced by the table")
     parser.add_argument("--block", default="results", help="name of the block: <!-- results:NAME:begin --> unless 'results'")

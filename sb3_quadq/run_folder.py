@@ -1,0 +1,213 @@
+"""
+One train.py run folder, read back: the single reader of what a run writes, for the figures, the tables, the report,
+the comparison and the tuner (it imports no other sb3_quadq module).
+
+``LOG_FOLDER/<algo>/<env>_<n>/`` (rl-zoo3's layout) holds ``<env>/args.yml`` and ``<env>/config.yml`` (the zoo's
+record of the command and the hyperparameters), ``*.monitor.csv`` (training episodes) and what
+:class:`sb3_quadq.evaluation.CheckpointEvalCallback` writes: ``checkpoints/state.json`` (written last at each
+checkpoint: what is complete), ``checkpoint_metrics.csv`` (one row per checkpoint × test episode),
+``checkpoint_traces.csv`` (per-step traces), ``evaluations.npz``, ``timing.json`` and ``progress_from_<steps>.csv``
+(the training log, one file per attempt of a resumed run).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import yaml
+
+METRICS_FILE = "checkpoint_metrics.csv"
+TRACES_FILE = "checkpoint_traces.csv"
+EVALUATIONS_FILE = "evaluations.npz"
+TIMING_FILE = "timing.json"
+STATE_FILE = "state.json"
+CHECKPOINT_DIR = "checkpoints"
+REPLAY_BUFFER_FILE = "replay_buffer.pkl"
+PROGRESS_GLOB = "progress_from_*.csv"
+
+
+def read_state(run_dir: str | Path) -> dict[str, Any] | None:
+    """The checkpoint state of a run folder (``None`` when no checkpoint was completed)."""
+    path = Path(run_dir) / CHECKPOINT_DIR / STATE_FILE
+    if not path.is_file():
+        return None
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as error:
+        raise ValueError(f"{path} is not a readable checkpoint state ({error}); it is written last, atomically, so it "
+                         "was damaged after the run: restore it, or start the run again in a new folder") from error
+
+
+def read_csv_rows(path: Path) -> list[dict[str, Any]]:
+    """The rows of a CSV file as dicts, strings unparsed (none when it does not exist)."""
+    if not path.is_file():
+        return []
+    with open(path, newline="") as file:
+        return list(csv.DictReader(file))
+
+
+def commanded_success(success: Sequence[float], commanded: Sequence[float]) -> tuple[float, int]:
+    """
+    Success rate over the commanded episodes, and their number.
+
+    :param success: per episode, 1.0 / 0.0 (``is_success``)
+    :param commanded: per episode, 1.0 / 0.0, NaN where unknown (runs from before the column, envs without it)
+    :return: the rate (NaN when no episode is known to be commanded) and the number of commanded episodes
+    """
+    success, commanded = np.asarray(success, dtype=float), np.asarray(commanded, dtype=float)
+    mask = commanded > 0.5  # NaN compares False: unknown episodes are not counted
+    n = int(mask.sum())
+    return (float(np.nanmean(success[mask])) if n and not np.isnan(success[mask]).all() else math.nan), n
+
+
+#: :func:`checkpoint_summary` key: (``checkpoint_metrics.csv`` column, aggregation over the checkpoint's test episodes).
+SUMMARY_COLUMNS = {
+    "return_mean": ("return", "mean"),
+    "return_std": ("return", "std"),
+    "success_rate": ("is_success", "mean"),
+    "collision_rate": ("crashed", "mean"),
+    "rms_jerk": ("rms_jerk", "mean"),
+    "mean_abs_long_acc": ("mean_abs_long_acc", "mean"),
+    "mean_abs_lat_acc": ("mean_abs_lat_acc", "mean"),
+    "completion_time": ("completion_time", "mean"),  # NaN for episodes that did not succeed
+}
+
+
+def checkpoint_summary(episodes: pd.DataFrame) -> dict[str, float]:
+    """The means of one checkpoint's test episodes (:data:`SUMMARY_COLUMNS`), the number of episodes, and the success
+    rate over the commanded ones with their number (``success_rate_commanded``, ``commanded_episodes``; NaN for runs
+    from before the ``commanded`` column). A column the run did not write gives NaN."""
+    summary = {"episodes": len(episodes)}
+    for name, (column, how) in SUMMARY_COLUMNS.items():
+        summary[name] = episodes[column].astype(float).agg(how) if column in episodes else math.nan
+    if "commanded" in episodes and episodes["commanded"].notna().any():
+        rate, count = commanded_success(episodes["is_success"], episodes["commanded"])
+        summary.update(success_rate_commanded=rate, commanded_episodes=float(count))
+    else:
+        summary.update(success_rate_commanded=math.nan, commanded_episodes=math.nan)
+    return summary
+
+
+class RunFolder:
+    """A train.py run folder (``LOG_FOLDER/<algo>/<env>_<n>``); every read goes to the files, so a live run's folder
+    shows its progress.
+
+    :param path: the run folder
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+
+    def __repr__(self) -> str:
+        return f"RunFolder({str(self.path)!r})"
+
+    @classmethod
+    def find(cls, *log_folders: str | Path, algo: str = "*", env: str = "*") -> list[RunFolder]:
+        """The run folders under train.py's ``-f`` folders (``<algo>/<env>_<n>``), oldest first within each."""
+        found = []
+        for folder in log_folders:
+            runs = [path for path in Path(folder).glob(f"{algo}/{env}_*") if path.is_dir()]
+            found += [cls(path) for path in sorted(runs, key=lambda p: (p.stat().st_mtime, p.name))]
+        return found
+
+    # -- what the RL Zoo records -------------------------------------------------------------------------------------
+
+    @property
+    def args(self) -> dict[str, Any]:
+        """The command-line arguments the RL Zoo recorded in ``<env>/args.yml`` (empty when there is none)."""
+        for path in sorted(self.path.glob("*/args.yml")):
+            return dict(yaml.load(path.read_text(), Loader=yaml.UnsafeLoader) or {})
+        return {}
+
+    def hyperparams(self, env_id: str) -> dict[str, Any]:
+        """The hyperparameters the RL Zoo recorded in ``<env_id>/config.yml`` (empty when there is none)."""
+        path = self.path / env_id / "config.yml"
+        return dict(yaml.load(path.read_text(), Loader=yaml.UnsafeLoader) or {}) if path.is_file() else {}
+
+    @property
+    def algo(self) -> str:
+        return str(self.args.get("algo", self.path.parent.name))
+
+    @property
+    def env_id(self) -> str:
+        return str(self.args.get("env", self.path.name.rsplit("_", 1)[0]))
+
+    # -- what the checkpoint evaluation writes -----------------------------------------------------------------------
+
+    @property
+    def state(self) -> dict[str, Any] | None:
+        """The checkpoint state (:func:`read_state`): ``None`` before the first completed checkpoint."""
+        return read_state(self.path)
+
+    @property
+    def timing(self) -> dict[str, float]:
+        """Wall-clock of training and evaluation up to the last checkpoint (empty before it)."""
+        path = self.path / TIMING_FILE
+        return json.loads(path.read_text()) if path.is_file() else {}
+
+    @property
+    def train_steps_per_s(self) -> float:
+        """Training env steps per second, evaluation time excluded (NaN before the first checkpoint)."""
+        state, seconds = self.state, self.timing.get("train_seconds")
+        return state["timesteps"] / seconds if state and seconds else math.nan
+
+    def episodes(self) -> pd.DataFrame:
+        """The test episodes of the completed checkpoints (rows of a checkpoint in progress dropped)."""
+        return self._completed_rows(METRICS_FILE)
+
+    def traces(self) -> pd.DataFrame:
+        """The per-step traces of the completed checkpoints' first test episodes."""
+        return self._completed_rows(TRACES_FILE)
+
+    def checkpoints(self) -> dict[int, pd.DataFrame]:
+        """The test episodes of each completed checkpoint, by index."""
+        return {int(k): rows for k, rows in self.episodes().groupby("checkpoint")}
+
+    def _completed_rows(self, name: str) -> pd.DataFrame:
+        path, state = self.path / name, self.state
+        if state is None or not path.is_file():
+            return pd.DataFrame()
+        rows = pd.read_csv(path)
+        return rows[rows["checkpoint"] <= state["completed"]] if len(rows) else rows
+
+    def incomplete(self) -> str:
+        """What is missing or not finite in the test results (``""``: every scenario at every completed checkpoint)."""
+        state = self.state
+        if state is None:
+            return "no completed checkpoint"
+        metrics = self.episodes()
+        n_episodes = state.get("n_eval_episodes", metrics["episode"].max() + 1 if len(metrics) else 0)  # older states
+        expected = set(range(int(n_episodes)))
+        for checkpoint in range(1, int(state["completed"]) + 1):
+            episodes = metrics[metrics["checkpoint"] == checkpoint] if len(metrics) else metrics
+            found = set(episodes["episode"].astype(int)) if len(episodes) else set()
+            if found != expected:
+                return (f"{METRICS_FILE} has {len(found & expected)} of the {len(expected)} test episodes of checkpoint "
+                        f"{checkpoint}")  # fmt: skip
+            if not np.isfinite(episodes["return"].astype(float)).all():
+                return f"{METRICS_FILE} has a non-finite test return at checkpoint {checkpoint}"
+        return ""
+
+    # -- the training log --------------------------------------------------------------------------------------------
+
+    def training_log(self) -> pd.DataFrame:
+        """The ``progress_from_*.csv`` files (several after a resume), rows past the next resumption point dropped."""
+        parts = sorted(self.path.glob(PROGRESS_GLOB), key=lambda p: int(p.stem.rsplit("_", 1)[1]))
+        frames = []
+        for i, path in enumerate(parts):
+            if path.stat().st_size == 0:  # an attempt killed before its first log line
+                continue
+            frame = pd.read_csv(path)
+            if "time/total_timesteps" not in frame or frame.empty:
+                continue
+            if i + 1 < len(parts):
+                frame = frame[frame["time/total_timesteps"] <= int(parts[i + 1].stem.rsplit("_", 1)[1])]
+            frames.append(frame)
+        return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
