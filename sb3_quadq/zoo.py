@@ -12,6 +12,7 @@ in an ``ExperimentManager`` subclass that
 """
 
 import argparse
+import ctypes
 import functools
 import inspect
 import io
@@ -19,6 +20,7 @@ import json
 import os
 import re
 import shutil
+import signal
 import sys
 import zipfile
 from dataclasses import dataclass
@@ -436,9 +438,6 @@ def die_with_parent() -> None:
     parent = os.environ.get(PARENT_PID_VARIABLE)
     if parent is None or not sys.platform.startswith("linux"):
         return
-    import ctypes
-    import signal
-
     ctypes.CDLL(None).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
     if os.getppid() != int(parent):
         raise SystemExit("train.py: the tool that started this training is gone")
