@@ -35,11 +35,10 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import CSVOutputFormat
 
-from sb3_quadq.envs.metrics import METRIC_KEYS
+from sb3_quadq.envs.metrics import METRIC_KEYS, TRACE_KEYS
 
 EPISODE_COLUMNS = ("checkpoint", "timesteps", "episode", "seed", "return", "length", "is_success", "crashed",
                    "termination_reason", "commanded", *METRIC_KEYS)  # fmt: skip
-TRACE_KEYS = ("ego_x", "ego_lateral", "ego_speed", "ego_long_acc", "ego_yaw_rate", "command")
 TRACE_COLUMNS = ("checkpoint", "timesteps", "episode", "step", "action", *TRACE_KEYS)
 METRICS_FILE = "checkpoint_metrics.csv"
 TRACES_FILE = "checkpoint_traces.csv"

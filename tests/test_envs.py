@@ -9,13 +9,15 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env as gym_check_env
+from highway_env.envs.common.abstract import AbstractEnv
 from stable_baselines3 import TD3
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import SubprocVecEnv
 
 import sb3_quadq  # noqa: F401  (registers the envs)
-from sb3_quadq.envs import METRIC_KEYS, LaneChangeEnv, RampMergeEnv
+from sb3_quadq.envs import METRIC_KEYS, TRACE_KEYS, LaneChangeEnv, RampMergeEnv, RampMergeV0Env
+from sb3_quadq.envs.config import merge_config
 from sb3_quadq.envs.lane_change import LANE_WIDTH
 from sb3_quadq.envs.reference_policies import PD_GAINS as PD_GAINS_BY_ENV
 from sb3_quadq.envs.reference_policies import pd_action as reference_pd_action
@@ -86,7 +88,7 @@ def test_info_contract(env_id):
     env = gym.make(env_id)
     infos, rewards = run_episode(env, lambda obs: pd_action(env_id, obs), seed=4)
     for info, reward in zip(infos[1:], rewards, strict=True):
-        terms = info["reward_terms"]
+        terms = info["rewards"]
         assert set(terms) == {"safety", "comfort", "efficiency", "terminal"}
         assert sum(terms.values()) == pytest.approx(reward)
         for key in ("ego_x", "ego_lateral", "ego_speed", "ego_long_acc", "ego_yaw_rate", "command"):
@@ -103,6 +105,54 @@ def test_info_contract(env_id):
     assert "is_success" not in infos[-2] and "commanded" not in infos[-2]
 
 
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_step_is_highway_envs_protocol(env_id):
+    """highway-env's own step calls the hooks; they answer what the step returned, and info has highway-env's keys."""
+    env = gym.make(env_id)
+    u = env.unwrapped
+    assert type(u).step is AbstractEnv.step
+    _, info = env.reset(seed=3)
+    assert info["rewards"] == {"safety": 0.0, "comfort": 0.0, "efficiency": 0.0, "terminal": 0.0}
+    assert {"speed", "crashed", "action", *TRACE_KEYS} <= set(info) and "is_success" not in info
+    for _ in range(20):
+        _, reward, terminated, truncated, info = env.step(np.full(1, 0.1, dtype=np.float32))
+        assert u._reward(None) == reward and u._rewards(None) == info["rewards"]
+        assert (u._is_terminated(), u._is_truncated()) == (terminated, truncated)
+        assert info["speed"] == info["ego_speed"] and info["crashed"] is u.vehicle.crashed
+        if terminated or truncated:
+            break
+
+
+@pytest.mark.parametrize("env_id", ENV_IDS)
+def test_a_refused_action_leaves_the_env_as_it_was(env_id):
+    envs = [gym.make(env_id).unwrapped for _ in range(2)]
+    for env in envs:
+        env.reset(seed=5)
+        for _ in range(3):
+            env.step(np.zeros(1, dtype=np.float32))
+    time, steps = envs[0].time, envs[0].steps
+    with pytest.raises(ValueError, match="finite"):
+        envs[0].step(np.array([np.nan], dtype=np.float32))
+    assert (envs[0].time, envs[0].steps) == (time, steps)
+    obs = [env.step(np.ones(1, dtype=np.float32))[0] for env in envs]
+    assert all(np.array_equal(obs[0][key], obs[1][key]) for key in obs[0]) and envs[0].time == envs[1].time
+
+
+@pytest.mark.parametrize("env_class", [LaneChangeEnv, RampMergeEnv, RampMergeV0Env])
+def test_default_config_is_the_schema_defaults(env_class):
+    schema, config = env_class.config_schema(), env_class.default_config()
+    assert list(config) == list(schema)
+    assert merge_config({}, config, schema) == config  # every default is a valid value of its key
+    assert config == {name: env_class.DEFAULT_OVERRIDES.get(name, key.default_value()) for name, key in schema.items()}
+    config["centering_position"].append(1.0)
+    config["reward_weights"]["time"] = 1.0
+    assert env_class.default_config()["centering_position"] == [0.3, 0.5]  # configs do not share the schema's lists
+    assert env_class.default_config()["reward_weights"]["time"] == 0.05
+    task = "lane_change" if env_class is LaneChangeEnv else "ramp_merge"
+    assert task == env_class.TASK
+    assert env_class(config={"timeout_penalty": -5.0}).config["timeout_penalty"] == -5.0
+
+
 def test_lane_change_reward_is_table1():
     env = gym.make("LaneChange-v0")
     obs, _ = env.reset(seed=1)
@@ -116,11 +166,11 @@ def test_lane_change_reward_is_table1():
         applied = float(np.clip(action[0], -1.0, 1.0))
         expected = (
             -0.05 * abs(ego.position[1] - target_y) - 0.5 * abs(applied) - 2.0 * abs(ego.yaw_rate) - 0.05 * 0.1
-        ) + info["reward_terms"]["terminal"]
+        ) + info["rewards"]["terminal"]
         assert reward == pytest.approx(expected, rel=1e-6, abs=1e-9)
         assert sum(
             lane_change_reward(ego.position[1] - target_y, applied, ego.yaw_rate, 0.1, LANE_CHANGE_WEIGHTS).values()
-        ) == (pytest.approx(reward - info["reward_terms"]["terminal"]))
+        ) == (pytest.approx(reward - info["rewards"]["terminal"]))
         if terminated or truncated:
             break
 
@@ -136,10 +186,10 @@ def test_ramp_merge_v0_reward_is_table1():
         ego = u.vehicle
         distances = [abs(v.position[0] - ego.position[0]) for v in u.gap if v is not None]
         applied = float(np.clip(action[0], -4.5, 2.5))
-        expected = -0.01 * sum(distances) - 0.5 * abs(applied) - 0.05 * 0.1 + info["reward_terms"]["terminal"]
+        expected = -0.01 * sum(distances) - 0.5 * abs(applied) - 0.05 * 0.1 + info["rewards"]["terminal"]
         assert reward == pytest.approx(expected, rel=1e-6, abs=1e-9)
         assert sum(ramp_merge_reward(distances, applied, 0.1, RAMP_MERGE_WEIGHTS).values()) == pytest.approx(
-            reward - info["reward_terms"]["terminal"]
+            reward - info["rewards"]["terminal"]
         )
         if terminated or truncated:
             break
@@ -150,7 +200,7 @@ def test_reward_weights_are_configurable():
     env.reset(seed=0)
     assert env.unwrapped.config["reward_weights"] == {**LANE_CHANGE_WEIGHTS, "time": 1.0}
     _, _, _, _, info = env.step(np.zeros(1, dtype=np.float32))
-    assert info["reward_terms"]["efficiency"] == pytest.approx(-0.1)
+    assert info["rewards"]["efficiency"] == pytest.approx(-0.1)
 
 
 @pytest.mark.parametrize("env_id", ENV_IDS)
@@ -322,7 +372,7 @@ def test_subproc_vec_env_makes_env_by_id(env_id):
     obs = vec_env.reset()
     assert obs["control_error"].shape == (2, 2)
     obs, rewards, _dones, infos = vec_env.step(np.zeros((2, 1), dtype=np.float32))
-    assert rewards.shape == (2,) and "reward_terms" in infos[0]
+    assert rewards.shape == (2,) and "rewards" in infos[0]
     vec_env.close()
 
 

@@ -54,7 +54,7 @@ def test_every_failure_ends_the_episode_with_its_reason_and_penalty():
     for reason, info in seen.items():
         assert info["is_success"] == (reason == "success")
         expected = 0.0 if reason == "success" else env.unwrapped.config[f"{reason}_penalty"]
-        assert info["reward_terms"]["terminal"] == expected
+        assert info["rewards"]["terminal"] == expected
     assert set(FAILURES) == {"collision", "merge_failed", "missed_gap", "unsafe_merge", "forced_braking"}
 
 
@@ -142,10 +142,10 @@ def test_safety_reward_is_the_distance_from_the_target_slot():
         present = [v for v in u.gap if v is not None]
         slot_x = u._slot()[0]
         expected = -0.01 * len(present) * abs(slot_x - ego_x)
-        assert info["reward_terms"]["safety"] == pytest.approx(expected, rel=1e-9, abs=1e-12)
+        assert info["rewards"]["safety"] == pytest.approx(expected, rel=1e-9, abs=1e-12)
         features = ramp_merge_gap_features(u.gap_distances(), u.slot_distances())
         terms = ramp_merge_reward(features, u.action_type.last_action, u.dt, RAMP_MERGE_WEIGHTS)
-        assert sum(terms.values()) + info["reward_terms"]["terminal"] == pytest.approx(sum(info["reward_terms"].values()))
+        assert sum(terms.values()) + info["rewards"]["terminal"] == pytest.approx(sum(info["rewards"].values()))
 
     run(env, "pd", EVAL_SEEDS[2], on_step=check)
     assert u.config["reward_weights"] == RAMP_MERGE_WEIGHTS  # Table 1's weights stay the defaults

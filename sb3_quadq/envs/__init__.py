@@ -11,7 +11,7 @@ Entry points are import strings, so ``SubprocVecEnv`` workers and the RL Zoo (``
 from gymnasium.envs.registration import register, registry
 
 from sb3_quadq.envs.lane_change import LaneChangeEnv
-from sb3_quadq.envs.metrics import METRIC_KEYS
+from sb3_quadq.envs.metrics import METRIC_KEYS, TRACE_KEYS
 from sb3_quadq.envs.ramp_merge import RampMergeEnv, RampMergeV0Env
 
 ENV_IDS = {
@@ -24,4 +24,4 @@ for _env_id, _entry_point in ENV_IDS.items():
     if _env_id not in registry:  # importing twice (or reloading) must not register twice
         register(id=_env_id, entry_point=_entry_point)
 
-__all__ = ["ENV_IDS", "METRIC_KEYS", "LaneChangeEnv", "RampMergeEnv", "RampMergeV0Env"]
+__all__ = ["ENV_IDS", "METRIC_KEYS", "TRACE_KEYS", "LaneChangeEnv", "RampMergeEnv", "RampMergeV0Env"]

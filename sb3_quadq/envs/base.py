@@ -1,11 +1,21 @@
-"""What both driving tasks share: validated config, the step loop, reward bookkeeping and the ``info`` contract.
+"""What both driving tasks share: validated config, highway-env's step protocol and the ``info`` contract.
 
-Per step, ``info`` holds ``reward_terms`` (``safety``, ``comfort``, ``efficiency``, ``terminal``; they sum to the
-reward) and flat floats for plotting (``ego_x``, ``ego_lateral``, ``ego_speed``, ``ego_long_acc``,
-``ego_yaw_rate``, ``command``). On the step an episode ends it also holds ``is_success``, ``crashed``,
+The step is highway-env's own ``AbstractEnv.step``: advance the clock, ``_simulate(action)``, observe,
+``_reward(action)``, ``_is_terminated()``, ``_is_truncated()``, ``_info(obs, action)``. The envs fill in those hooks
+instead of a step of their own, so a highway-env user finds the reward terms where highway-env keeps them
+(``_rewards`` and ``info["rewards"]``) and any highway-env tool that calls the hooks gets the step's values.
+``_simulate`` does the step's work once: it validates the action (a NaN raises before anything moves), runs
+highway-env's simulation frames, departs and removes traffic, measures the ego, updates the task's state and settles
+the step's outcome, the termination (terminated, truncated, reason) and the reward terms; the hooks after it only
+read that outcome, so nothing is computed twice.
+
+Per step, ``info`` holds highway-env's ``speed``, ``crashed``, ``action`` and ``rewards`` (``safety``,
+``comfort``, ``efficiency``, ``terminal``; they sum to the reward) and the flat floats of
+:data:`sb3_quadq.envs.metrics.TRACE_KEYS` for plotting (``ego_x``, ``ego_lateral``, ``ego_speed``,
+``ego_long_acc``, ``ego_yaw_rate``, ``command``). On the step an episode ends it also holds ``is_success``,
 ``termination_reason``, ``commanded`` (whether the task's decision module asked for the manoeuvre in this episode;
 evaluation reports success over those episodes separately) and the metrics of
-:data:`sb3_quadq.envs.metrics.METRIC_KEYS`.
+:data:`sb3_quadq.envs.metrics.METRIC_KEYS`. ``reset`` returns the same per-step keys, with zero rewards.
 """
 
 from __future__ import annotations
@@ -17,27 +27,35 @@ from gymnasium import logger as gym_logger
 from highway_env.envs.common.abstract import AbstractEnv
 from highway_env.envs.common.graphics import EnvViewer
 
-from sb3_quadq.envs.config import BASE_SCHEMA, TRAFFIC_SCHEMA, Key, check_cross_keys, merge_config
+from sb3_quadq.envs.config import BASE_SCHEMA, TRAFFIC_SCHEMA, Key, check_cross_keys, merge_config, schema_defaults
 from sb3_quadq.envs.metrics import EpisodeMetrics
 from sb3_quadq.envs.observation import TaskObservation
 from sb3_quadq.envs.traffic import KMH, TrafficSpawner
+from sb3_quadq.envs.vehicles import validate_action
+
+_NO_TERMS = {"safety": 0.0, "comfort": 0.0, "efficiency": 0.0, "terminal": 0.0}
+_NOT_ENDED = (False, False, "")
 
 
 class DrivingTaskEnv(AbstractEnv):
     """Base class of :class:`~sb3_quadq.envs.lane_change.LaneChangeEnv` and :class:`~sb3_quadq.envs.ramp_merge.RampMergeEnv`.
 
-    Subclasses define ``FEATURES``, ``CONTROL_ERROR_CHANNELS``, ``TASK_SCHEMA``, ``JERK_AXIS`` and the hooks
-    ``_make_action_type``, ``_reset``, ``_update_task``, ``_reward_terms``, ``_termination``,
+    Subclasses define ``TASK``, ``FEATURES``, ``CONTROL_ERROR_CHANNELS``, ``TASK_SCHEMA``, ``JERK_AXIS`` and the
+    hooks ``_make_action_type``, ``_reset``, ``_update_task``, ``_reward_terms``, ``_termination``,
     ``observation_vector``, ``control_error``, ``_command`` and ``_record_gaps``, and may override
-    ``_was_commanded`` (default ``True``).
+    ``_was_commanded`` (default ``True``); a preset of a task sets ``DEFAULT_OVERRIDES``.
 
     :param config: config overrides (validated, see ``default_config``)
     :param render_mode: ``None``, ``"human"`` or ``"rgb_array"``
     """
 
+    #: The task, ``"lane_change"`` or ``"ramp_merge"`` (the same for a preset): tooling picks its per-task plots by it.
+    TASK: ClassVar[str] = ""
     FEATURES: tuple = ()
     CONTROL_ERROR_CHANNELS: tuple = ()
     TASK_SCHEMA: ClassVar[dict[str, Key]] = {}
+    #: A preset's own defaults of the task's keys (e.g. ``RampMerge-v0``); the schema's defaults are the task's.
+    DEFAULT_OVERRIDES: ClassVar[dict] = {}
     JERK_AXIS = "longitudinal"
     metadata: ClassVar[dict] = {"render_modes": ["human", "rgb_array"], "render_fps": 20}
 
@@ -49,36 +67,23 @@ class DrivingTaskEnv(AbstractEnv):
         self.metrics: EpisodeMetrics | None = None
         self.start_lateral_y = 0.0
         self._last = {"speed": 0.0, "heading": 0.0, "long_acc": 0.0, "yaw_rate": 0.0}
-        self._last_terms = {"safety": 0.0, "comfort": 0.0, "efficiency": 0.0, "terminal": 0.0}
+        self._last_terms = dict(_NO_TERMS)
+        self._last_termination = _NOT_ENDED
+        self._step_start_time = 0.0
         super().__init__(config=config, render_mode=render_mode)
 
     # ----------------------------------------------------------------------------------------------- config
     @classmethod
     def default_config(cls) -> dict:
-        return {
-            "simulation_frequency": 10,  # [Hz]; one simulation frame per agent step
-            "policy_frequency": 10,  # [Hz]
-            "screen_width": 800,
-            "screen_height": 200,
-            "centering_position": [0.3, 0.5],
-            "scaling": 4.0,
-            "show_trajectories": False,
-            "render_agent": True,
-            "offscreen_rendering": None,
-            "manual_control": False,
-            "real_time_rendering": False,
-            "neighbour_vehicles_connected_lanes": True,  # FastRoad always searches along lane lines
-            "departure_interval": [5.0, 10.0],  # [s] per lane (paper §5.1)
-            "initial_speed_kmh": [30.0, 50.0],  # [km/h] (paper §5.1)
-            "desired_speed_kmh": [80.0, 120.0],  # [km/h] IDM desired speed / speed limit (paper §5.1)
-            "driver_shares": {"aggressive": 0.1, "defensive": 0.1},
-            "duration": 40.0,  # [s] time limit (truncation)
-        }
+        """Every key's default, from :meth:`config_schema`, with a preset's ``DEFAULT_OVERRIDES`` (validated)."""
+        schema = cls.config_schema()
+        return merge_config(schema_defaults(schema), cls.DEFAULT_OVERRIDES, schema)
 
     @classmethod
     def config_schema(cls) -> dict[str, Key]:
-        """Every allowed config key with its type and range."""
-        return {**BASE_SCHEMA, **TRAFFIC_SCHEMA, "duration": Key("float", 1.0, 3600.0), **cls.TASK_SCHEMA}
+        """Every allowed config key with its type, range and default."""
+        duration = Key("float", 1.0, 3600.0, default=40.0)  # [s] time limit (truncation)
+        return {**BASE_SCHEMA, **TRAFFIC_SCHEMA, "duration": duration, **cls.TASK_SCHEMA}
 
     def configure(self, config: dict | None) -> None:
         """Validate and merge ``config`` (nested dicts key by key).
@@ -126,38 +131,36 @@ class DrivingTaskEnv(AbstractEnv):
         self._episode_over = False
         self.metrics = EpisodeMetrics(dt=self.dt, jerk_axis=self.JERK_AXIS)
         self._last = {"speed": self.vehicle.speed, "heading": self.vehicle.heading, "long_acc": 0.0, "yaw_rate": 0.0}
-        self._last_terms = {"safety": 0.0, "comfort": 0.0, "efficiency": 0.0, "terminal": 0.0}
+        self._last_terms = dict(_NO_TERMS)
+        self._last_termination = _NOT_ENDED
+        self._step_start_time = self.time
 
     # -------------------------------------------------------------------------------------------------- step
-    def step(self, action: np.ndarray) -> tuple[dict, float, bool, bool, dict]:
-        """Apply the physical action for one agent step (NaN raises, out-of-range is clipped).
+    def _simulate(self, action: np.ndarray | None = None) -> None:
+        """The step's work, called by highway-env's ``step`` once the clock is advanced (module docstring).
 
-        :param action: the action, in the units of ``action_space``
-        :return: observation, reward, terminated, truncated, info
+        :param action: the physical action, in the units of ``action_space`` (NaN raises ``ValueError``,
+            out-of-range is clipped)
         """
-        if self.road is None or self.vehicle is None:
-            raise RuntimeError("Call reset() before step()")
         if self._episode_over:  # as gymnasium's own envs: warn, the simulation goes on
             gym_logger.warn("step() called after this episode ended (terminated or truncated); call reset() first")
-        self.action_type.act(action)  # validates (raises on NaN) before anything moves
-        self.time += self.dt
-        self._simulate(action)
+        try:
+            # The check act() makes, before the first frame moves anything; act() itself runs in that frame.
+            validate_action(action, self.action_type.low, self.action_type.high)
+        except ValueError:
+            self.time = self._step_start_time  # highway-env's step advanced the clock; a refused action moves nothing
+            raise
+        super()._simulate(action)
         self.spawner.step(self.road, self.np_random, self.time)
         self._measure_ego()
         self._update_task()
-        obs = self.observation_type.observe()
-        terminated, truncated, reason = self._termination()
+        self._last_termination = self._termination()
+        terminated, truncated, reason = self._last_termination
         terms = self._reward_terms()
         terms["terminal"] = self._terminal_penalty(reason) if (terminated or truncated) else 0.0
         self._last_terms = terms
-        reward = float(sum(terms.values()))
-        info = self._info(obs, action)
-        if terminated or truncated:
-            info.update(self._episode_end_info(reason))
-            self._episode_over = True
-        if self.render_mode == "human":
-            self.render()
-        return obs, reward, terminated, truncated, info
+        self._episode_over = self._episode_over or terminated or truncated
+        self._step_start_time = self.time
 
     def _measure_ego(self) -> None:
         ego = self.vehicle
@@ -172,24 +175,47 @@ class DrivingTaskEnv(AbstractEnv):
         key = f"{reason}_penalty"
         return float(self.config[key]) if key in self.config else 0.0
 
-    # -------------------------------------------------------------------------------------------------- info
+    # ------------------------------------------------------------------------------------ highway-env's hooks
+    def _rewards(self, action: np.ndarray | None = None) -> dict[str, float]:
+        """The step's reward terms (Table 1's ``safety``, ``comfort``, ``efficiency``, and ``terminal``), weighted.
+
+        :param action: unused: the terms are those ``_simulate`` settled for the step's (clipped) action
+        """
+        return dict(self._last_terms)
+
+    def _reward(self, action: np.ndarray | None = None) -> float:
+        """The step reward, the sum of :meth:`_rewards` (the weights are inside the terms)."""
+        return float(sum(self._rewards(action).values()))
+
+    def _is_terminated(self) -> bool:
+        return self._last_termination[0]
+
+    def _is_truncated(self) -> bool:
+        return self._last_termination[1]
+
     def _info(self, obs: dict, action: np.ndarray | None = None) -> dict:
+        """highway-env's ``speed``, ``crashed``, ``action`` and ``rewards``, the trace keys, and the episode-end keys."""
+        info = super()._info(obs, action)
         ego = self.vehicle
         x, y = self._road_position(ego)
-        return {
-            "reward_terms": dict(self._last_terms),
-            "ego_x": float(x),
-            "ego_lateral": float(-(y - self.start_lateral_y)),  # highway-env's y grows to the right
-            "ego_speed": float(ego.speed),
-            "ego_long_acc": float(self._last["long_acc"]),
-            "ego_yaw_rate": float(self._last["yaw_rate"]),
-            "command": float(self._command()),
-        }
+        info.update(
+            {
+                "ego_x": float(x),
+                "ego_lateral": float(-(y - self.start_lateral_y)),  # highway-env's y grows to the right
+                "ego_speed": float(ego.speed),
+                "ego_long_acc": float(self._last["long_acc"]),
+                "ego_yaw_rate": float(self._last["yaw_rate"]),
+                "command": float(self._command()),
+            }
+        )
+        terminated, truncated, reason = self._last_termination
+        if terminated or truncated:
+            info.update(self._episode_end_info(reason))
+        return info
 
     def _episode_end_info(self, reason: str) -> dict:
         return {
             "is_success": reason == "success",
-            "crashed": bool(self.vehicle.crashed),
             "termination_reason": reason,
             "commanded": bool(self._was_commanded()),
             **self.metrics.summary(),
@@ -211,27 +237,16 @@ class DrivingTaskEnv(AbstractEnv):
             self.viewer.enabled = True
         return super().render()
 
-    # highway-env hooks, answered from the same state as ``step``.
-    def _reward(self, action: np.ndarray) -> float:
-        return float(sum(self._last_terms.values()))
-
-    def _rewards(self, action: np.ndarray) -> dict[str, float]:
-        return dict(self._last_terms)
-
-    def _is_terminated(self) -> bool:
-        return self._termination()[0]
-
-    def _is_truncated(self) -> bool:
-        return self._termination()[1]
-
     # ------------------------------------------------------------------------------------------------- hooks
     def _update_task(self) -> None:
         raise NotImplementedError
 
     def _reward_terms(self) -> dict[str, float]:
+        """Table 1's weighted ``safety``, ``comfort`` and ``efficiency`` of the state after the step (``rewards.py``)."""
         raise NotImplementedError
 
     def _termination(self) -> tuple[bool, bool, str]:
+        """(terminated, truncated, reason) of the state after the step; reason ``""`` while the episode goes on."""
         raise NotImplementedError
 
     def observation_vector(self) -> np.ndarray:

@@ -1,11 +1,13 @@
-"""Validation of env ``config`` dicts: unknown keys, wrong types and out-of-range values raise ``ValueError``.
+"""The env ``config`` keys, each declared once (type, range and default), and the validation of ``config`` dicts.
 
 highway-env's ``configure`` is a silent shallow ``dict.update``; ours checks every key against a schema and
 merges nested dicts (``reward_weights``, ``driver_shares``) key by key, so a partial dict keeps the defaults.
+An env's ``default_config()`` is :func:`schema_defaults` of its schema, so a key's default sits next to its range.
 """
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 from numbers import Real
 from typing import Any
@@ -24,6 +26,7 @@ class Key:
     :param high: largest allowed value
     :param choices: allowed values of a ``"choice"``
     :param keys: nested schema of a ``"dict"``
+    :param default: the value in ``default_config()`` (a ``"dict"``'s is made of its ``keys``' defaults)
     """
 
     kind: str
@@ -31,6 +34,13 @@ class Key:
     high: float | None = None
     choices: tuple | None = None
     keys: dict[str, Key] | None = None
+    default: Any = None
+
+    def default_value(self) -> Any:
+        """A fresh copy of the default (configs must not share the lists and dicts of the schema)."""
+        if self.kind == "dict":
+            return {name: key.default_value() for name, key in self.keys.items()}
+        return copy.deepcopy(self.default)
 
     def describe(self) -> str:
         if self.kind == "choice":
@@ -124,34 +134,48 @@ def merge_config(current: dict, update: dict | None, schema: dict[str, Key]) -> 
     return merged
 
 
-#: Keys that highway-env's ``AbstractEnv`` and its viewer read.
+def schema_defaults(schema: dict[str, Key]) -> dict:
+    """The config of every key's default, in the schema's order.
+
+    :param schema: the allowed keys
+    :return: a new dict (its lists and dicts are copies)
+    """
+    return {name: key.default_value() for name, key in schema.items()}
+
+
+#: Keys that highway-env's ``AbstractEnv`` and its viewer read (the only highway-env keys the envs have; the
+#: observation and action types are the tasks' own, and traffic is ``traffic.py``'s).
 BASE_SCHEMA = {
-    "simulation_frequency": Key("int", 1, 100),
-    "policy_frequency": Key("int", 1, 100),
-    "screen_width": Key("int", 16, 4096),
-    "screen_height": Key("int", 16, 4096),
-    "centering_position": Key("pair"),
-    "scaling": Key("float", 0.1, 100.0),
-    "show_trajectories": Key("bool"),
-    "render_agent": Key("bool"),
-    "offscreen_rendering": Key("bool_or_none"),
-    "manual_control": Key("choice", choices=(False,)),
-    "real_time_rendering": Key("bool"),
-    "neighbour_vehicles_connected_lanes": Key("choice", choices=(True,)),
+    "simulation_frequency": Key("int", 1, 100, default=10),  # [Hz]; one simulation frame per agent step
+    "policy_frequency": Key("int", 1, 100, default=10),  # [Hz]
+    "screen_width": Key("int", 16, 4096, default=800),
+    "screen_height": Key("int", 16, 4096, default=200),
+    "centering_position": Key("pair", default=[0.3, 0.5]),
+    "scaling": Key("float", 0.1, 100.0, default=4.0),
+    "show_trajectories": Key("bool", default=False),
+    "render_agent": Key("bool", default=True),
+    "offscreen_rendering": Key("bool_or_none", default=None),
+    "manual_control": Key("choice", choices=(False,), default=False),
+    "real_time_rendering": Key("bool", default=False),
+    # FastRoad always searches along lane lines
+    "neighbour_vehicles_connected_lanes": Key("choice", choices=(True,), default=True),
 }
 
 #: Keys of the surrounding traffic (paper §5.1), shared by both tasks.
 TRAFFIC_SCHEMA = {
-    "departure_interval": Key("interval", 0.5, 120.0),
-    "initial_speed_kmh": Key("interval", 0.0, 144.0),
-    "desired_speed_kmh": Key("interval", 1.0, 144.0),
-    "driver_shares": Key("dict", keys={"aggressive": Key("float", 0.0, 1.0), "defensive": Key("float", 0.0, 1.0)}),
+    "departure_interval": Key("interval", 0.5, 120.0, default=[5.0, 10.0]),  # [s] per lane (paper §5.1)
+    "initial_speed_kmh": Key("interval", 0.0, 144.0, default=[30.0, 50.0]),  # [km/h] (paper §5.1)
+    # [km/h] IDM desired speed / speed limit (paper §5.1)
+    "desired_speed_kmh": Key("interval", 1.0, 144.0, default=[80.0, 120.0]),
+    "driver_shares": Key(
+        "dict", keys={"aggressive": Key("float", 0.0, 1.0, default=0.1), "defensive": Key("float", 0.0, 1.0, default=0.1)}
+    ),
 }
 
 
 def weights_key(defaults: dict[str, float]) -> Key:
-    """Schema of ``reward_weights``: the task's weight names, each a number >= 0."""
-    return Key("dict", keys={name: Key("float", 0.0, 1e6) for name in defaults})
+    """Schema of ``reward_weights``: the task's weight names, each a number >= 0, with ``defaults`` as defaults."""
+    return Key("dict", keys={name: Key("float", 0.0, 1e6, default=value) for name, value in defaults.items()})
 
 
 def check_cross_keys(config: dict) -> None:

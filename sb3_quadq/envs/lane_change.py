@@ -1,25 +1,25 @@
 """``LaneChange-v0``: the paper's lane-change task (§4.1, §5.1), learned lateral control.
 
-Road: a straight one-way segment, ``road_length`` = 350 m, ``lanes_count`` = 3 lanes of 4 m (one carriageway is
-enough for the dynamics; the opposite one would only be scenery). Optionally the segment has one circular curve
-between two straight parts (highway-env ``CircularLane``s, concentric, so the lanes stay 4 m apart):
-``curve_radius`` [m] (``None`` or 0, the default: straight; else at least 100 m) is the radius of the start-lane
-centre line, ``curve_direction`` (``"left"``, the default, or ``"right"``) the way it turns, ``curve_start`` [m]
-(default 100) where it begins and ``curve_length`` [m] (default 200) its arc length, both measured along the start
-lane (the arc may turn by at most 90°, and at least 10 m of straight road follow it). All longitudinal distances
-(``road_length``, ``ego_start``, ``command_distance``, ...) are then measured along the start-lane centre, the
-lateral position from it (radially on the curve), and the heading relative to the lane; ``info["ego_x"]`` and
-``info["ego_lateral"]`` are those road coordinates. The ``curvature`` feature is the curvature of the ego's lane.
-Its yaw rate on the curve, v/R, also enters the Table 1 yaw-rate penalty and the yaw-rate and lateral-acceleration
-metrics: they are those of the vehicle, not of the manoeuvre. The ego starts in the middle lane near the
-upstream end; after ``command_distance`` = 150 m the decision module commands a change to the left or the right
-lane, choosing at random among the feasible sides (``command_direction`` can force one). A side is feasible (MOBIL's
-safety criterion) when the bumper gaps to its leader and lagger are at least ``command_min_gap`` and neither the
-ego behind the new leader nor the new lagger behind the ego would have to brake harder than
-``command_safe_decel`` (each with its own IDM); while no side is, the command waits, but only until the ego is
-``command_latest_distance`` = 120 m from the end of the segment (about 4 s, what a lane change and its settled
-second take at 30 m/s): a command issued later could not be completed on the segment, so the decision module keeps
-the lane instead. Before the command (and without one) the target lane is the start lane (lane keeping).
+Road: a straight one-way segment, ``road_length`` = 350 m, ``lanes_count`` = 3 lanes of 4 m. Optionally the segment
+has one circular curve between two straight parts (highway-env ``CircularLane``s, concentric, so the lanes stay 4 m
+apart): ``curve_radius`` [m] (``None`` or 0, the default: straight; else at least 100 m) is the radius of the
+start-lane centre line, ``curve_direction`` (``"left"``, the default, or ``"right"``) the way it turns,
+``curve_start`` [m] (default 100) where it begins and ``curve_length`` [m] (default 200) its arc length, both
+measured along the start lane (the arc may turn by at most 90°, and at least 10 m of straight road follow it). All
+longitudinal distances (``road_length``, ``ego_start``, ``command_distance``, ...) are then measured along the
+start-lane centre, the lateral position from it (radially on the curve), and the heading relative to the lane;
+``info["ego_x"]`` and ``info["ego_lateral"]`` are those road coordinates. The ``curvature`` feature is the curvature
+of the ego's lane; the ego's yaw rate on the curve, v/R, is part of the Table 1 yaw-rate penalty and of the yaw-rate
+and lateral-acceleration metrics.
+
+Ego and decision module: the ego starts in the middle lane near the upstream end; after ``command_distance`` =
+150 m the decision module commands a change to the left or the right lane, choosing at random among the feasible
+sides (``command_direction`` can force one). A side is feasible (MOBIL's safety criterion) when the bumper gaps to its
+leader and lagger are at least ``command_min_gap`` and neither the ego behind the new leader nor the new lagger
+behind the ego would have to brake harder than ``command_safe_decel`` (each with its own IDM); while no side is, the
+command waits, but only until the ego is ``command_latest_distance`` = 120 m from the end of the segment; after that
+the decision module issues no command and the ego keeps its lane. Before the command (and without one) the target
+lane is the start lane (lane keeping).
 
 Action: yaw acceleration a_lt [rad/s²], ``Box(-max_yaw_acceleration, max_yaw_acceleration)`` (default ±1.0),
 integrated to a yaw rate bounded by ``max_yaw_rate`` (default 0.5 rad/s). A positive value turns the ego to the
@@ -27,26 +27,18 @@ right (highway-env's heading convention: y grows to the right). Longitudinal: th
 
 Control error (eq. 6), positive = a positive yaw acceleration is needed:
 ``[lateral offset to the target-lane centre, measured to the right [m], lateral speed error v·sin(road heading −
-ego heading) [m/s]]`` (``control_error_heading = "lateral_speed"``, the default). The heading channel is in m/s, the
-lateral speed the heading error produces, so that both channels of the PID action network's sum
-Σ Δs/T² + Δs'/T (eq. 6, one shared β_sen, eq. 7) are commensurate: with the raw heading error [rad]
-(``control_error_heading = "angle"``, the first version) no (a_max, β_sen, T_trs) gives a well-damped lane change
-at every speed, because each channel's derivative gain is tied to its proportional gain by its own T_trs and the
-yaw-rate damping the third-order plant (yaw acceleration → yaw rate → heading → lateral position) needs cannot be
-reached; scaled by the speed, the PID form spans every third-order lateral PD controller.
+ego heading) [m/s]]`` (``control_error_heading = "lateral_speed"``, the default; ``"angle"``, the first version,
+has the heading error [rad] as the second channel).
 
 Episode end: ``"success"`` once the ego has stayed within ``success_lateral_tolerance`` of the target-lane centre
 and ``success_heading_tolerance`` of the road heading for ``settle_time`` (terminated), or, in an episode where the
 decision module issued no command, when the ego reaches the end of the segment so settled in its lane (the lane
-keeping it was asked for); ``"collision"``;
-``"offroad"`` when the ego centre leaves the carriageway; ``"timeout"`` when the ego reaches the end of the
-segment unsettled (terminated) or after ``duration`` seconds (truncated). Terminal penalties:
-``collision_penalty`` = ``offroad_penalty`` = -20, ``timeout_penalty`` = -10 (each exceeds the discounted cost of
-carrying on at γ = 0.95, about 20 steps of at most ~0.3, so ending an episode on purpose never pays). At γ = 0.95
-the lane change itself does not pay either: its comfort cost comes first and the lateral-deviation cost it saves
-comes later. The discounted return from the command is -5.7 for the scripted PD and -4.4 for staying in the lane
-and timing out at the end (docs/environments.md). A learner needs γ ≳ 0.97 (γ = 0.99 is used in
-zoo_configs/quadq_tuned.yml).
+keeping it was asked for); ``"collision"``; ``"offroad"`` when the ego centre leaves the carriageway; ``"timeout"``
+when the ego reaches the end of the segment unsettled (terminated) or after ``duration`` seconds (truncated).
+Terminal penalties: ``collision_penalty`` = ``offroad_penalty`` = -20, ``timeout_penalty`` = -10.
+
+Why the decision module stops commanding 120 m before the end, why the heading channel is a lateral speed, and what
+the discount does to this task (γ = 0.95 against 0.99): docs/environments.md, "Lane change".
 """
 
 from __future__ import annotations
@@ -102,64 +94,38 @@ class LaneChangeEnv(DrivingTaskEnv):
             for name, scale, doc in VEHICLE_FEATURES
         ),
     )
+    TASK = "lane_change"
     CONTROL_ERROR_CHANNELS = ("lateral_offset_right [m]", "lateral_speed_error [m/s] (or heading_error [rad])")
     JERK_AXIS = "lateral"
     _chain: LaneChain | None = None  # the start lane's lane chain on a curved road (its coordinate is the road's)
     TASK_SCHEMA: ClassVar[dict] = {
-        "lanes_count": Key("int", 3, 7),
-        "road_length": Key("float", 200.0, 2000.0),
-        "ego_start": Key("float", 0.0, 100.0),
-        "command_distance": Key("float", 10.0, 1000.0),
-        "command_direction": Key("choice", choices=("random", "left", "right")),
-        "command_min_gap": Key("float", 0.0, 100.0),
-        "command_safe_decel": Key("float", 0.1, 10.0),
-        "command_latest_distance": Key("float", 0.0, 1000.0),
-        "max_yaw_acceleration": Key("float", 0.01, 10.0),
-        "max_yaw_rate": Key("float", 0.01, 2.0),
-        "control_error_heading": Key("choice", choices=("lateral_speed", "angle")),
-        "curve_radius": Key("float_or_none", 0.0, 1e5),
-        "curve_direction": Key("choice", choices=("left", "right")),
-        "curve_start": Key("float", 10.0, 2000.0),
-        "curve_length": Key("float", 1.0, 2000.0),
-        "success_lateral_tolerance": Key("float", 0.01, 2.0),
-        "success_heading_tolerance": Key("float", 0.001, 0.5),
-        "settle_time": Key("float", 0.0, 10.0),
+        "lanes_count": Key("int", 3, 7, default=3),
+        "road_length": Key("float", 200.0, 2000.0, default=350.0),  # [m] (paper §5.1)
+        "ego_start": Key("float", 0.0, 100.0, default=5.0),  # [m] from the upstream end
+        "command_distance": Key("float", 10.0, 1000.0, default=150.0),  # [m] travelled before the command (paper §5.1)
+        "command_direction": Key("choice", choices=("random", "left", "right"), default="random"),
+        # [m] decision module: smallest bumper gap to the target lane's cars
+        "command_min_gap": Key("float", 0.0, 100.0, default=2.0),
+        # [m/s²] decision module (MOBIL safety): braking it may impose
+        "command_safe_decel": Key("float", 0.1, 10.0, default=2.0),
+        # [m] before the segment end: no command after that (lane keeping)
+        "command_latest_distance": Key("float", 0.0, 1000.0, default=120.0),
+        "max_yaw_acceleration": Key("float", 0.01, 10.0, default=1.0),  # [rad/s²] action bound
+        "max_yaw_rate": Key("float", 0.01, 2.0, default=0.5),  # [rad/s]
+        # heading channel of the control error (docs/environments.md, "Control error")
+        "control_error_heading": Key("choice", choices=("lateral_speed", "angle"), default="lateral_speed"),
+        "curve_radius": Key("float_or_none", 0.0, 1e5, default=None),  # [m] start-lane centre; None or 0: straight road
+        "curve_direction": Key("choice", choices=("left", "right"), default="left"),
+        "curve_start": Key("float", 10.0, 2000.0, default=100.0),  # [m] along the start lane
+        "curve_length": Key("float", 1.0, 2000.0, default=200.0),  # [m] arc length along the start lane
+        "success_lateral_tolerance": Key("float", 0.01, 2.0, default=0.25),  # [m]
+        "success_heading_tolerance": Key("float", 0.001, 0.5, default=0.03),  # [rad]
+        "settle_time": Key("float", 0.0, 10.0, default=1.0),  # [s]
         "reward_weights": weights_key(LANE_CHANGE_WEIGHTS),
-        "collision_penalty": Key("float", -1e6, 0.0),
-        "offroad_penalty": Key("float", -1e6, 0.0),
-        "timeout_penalty": Key("float", -1e6, 0.0),
+        "collision_penalty": Key("float", -1e6, 0.0, default=-20.0),
+        "offroad_penalty": Key("float", -1e6, 0.0, default=-20.0),
+        "timeout_penalty": Key("float", -1e6, 0.0, default=-10.0),
     }
-
-    @classmethod
-    def default_config(cls) -> dict:
-        config = super().default_config()
-        config.update(
-            {
-                "lanes_count": 3,
-                "road_length": 350.0,  # [m] (paper §5.1)
-                "ego_start": 5.0,  # [m] from the upstream end
-                "command_distance": 150.0,  # [m] travelled before the command (paper §5.1)
-                "command_direction": "random",
-                "command_min_gap": 2.0,  # [m] decision module: smallest bumper gap to the target lane's cars
-                "command_safe_decel": 2.0,  # [m/s²] decision module (MOBIL safety): braking it may impose
-                "command_latest_distance": 120.0,  # [m] before the segment end: no command after that (lane keeping)
-                "max_yaw_acceleration": 1.0,  # [rad/s²] action bound
-                "max_yaw_rate": 0.5,  # [rad/s]
-                "control_error_heading": "lateral_speed",  # heading channel of the control error (module docstring)
-                "curve_radius": None,  # [m] start-lane centre; None or 0: straight road
-                "curve_direction": "left",
-                "curve_start": 100.0,  # [m] along the start lane
-                "curve_length": 200.0,  # [m] arc length along the start lane
-                "success_lateral_tolerance": 0.25,  # [m]
-                "success_heading_tolerance": 0.03,  # [rad]
-                "settle_time": 1.0,  # [s]
-                "reward_weights": dict(LANE_CHANGE_WEIGHTS),
-                "collision_penalty": -20.0,
-                "offroad_penalty": -20.0,
-                "timeout_penalty": -10.0,
-            }
-        )
-        return config
 
     def _check_task_config(self, config: dict) -> None:
         if config["ego_start"] + config["command_distance"] > config["road_length"] - 50.0:
@@ -399,18 +365,13 @@ class LaneChangeEnv(DrivingTaskEnv):
 
     def _reward_terms(self) -> dict[str, float]:
         ego = self.vehicle
-        return self.table1_reward(
+        return lane_change_reward(
             lateral_deviation=self._road_position(ego)[1] - self.lane_center_y(self.target_lane),
             yaw_acceleration=self.action_type.last_action,
             yaw_rate=ego.yaw_rate,
             dt=self.dt,
             weights=self.config["reward_weights"],
         )
-
-    @staticmethod
-    def table1_reward(lateral_deviation: float, yaw_acceleration: float, yaw_rate: float, dt: float, weights: dict) -> dict:
-        """Table 1 lane-change reward terms from the state (see :func:`sb3_quadq.envs.rewards.lane_change_reward`)."""
-        return lane_change_reward(lateral_deviation, yaw_acceleration, yaw_rate, dt, weights)
 
     def _termination(self) -> tuple[bool, bool, str]:
         ego = self.vehicle

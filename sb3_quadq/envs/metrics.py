@@ -1,4 +1,11 @@
-"""Driving metrics reported in ``info`` at the end of every episode (evaluation and tuning read these keys).
+"""The envs' ``info`` keys that tooling reads: per-step traces and the driving metrics at the end of every episode.
+
+:data:`TRACE_KEYS`, every step (floats): ``ego_x`` and ``ego_lateral`` [m] (along the road and from the start-lane
+centre, left positive), ``ego_speed`` [m/s], ``ego_long_acc`` [m/s²], ``ego_yaw_rate`` [rad/s] (measured heading
+change per step) and ``command`` (lane change: +1 left, -1 right, 0 none yet; ramp merge: 1 once the merge is
+commanded).
+
+:data:`METRIC_KEYS`, on the step an episode ends (evaluation and tuning read these keys):
 
 - ``completion_time`` [s]: lane change, from the command to the moment the ego settled in the target lane;
   ramp merge, from the episode start to the successful merge. NaN when the task was not completed.
@@ -18,6 +25,7 @@ import math
 from dataclasses import dataclass, field
 from itertools import pairwise
 
+TRACE_KEYS = ("ego_x", "ego_lateral", "ego_speed", "ego_long_acc", "ego_yaw_rate", "command")
 METRIC_KEYS = (
     "completion_time",
     "mean_abs_long_acc",

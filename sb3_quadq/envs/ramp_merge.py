@@ -36,9 +36,12 @@ not (the braking the ego forces on it), else ``"forced_braking"``; at alignment 
 the ego's front reaches the end of the acceleration lane before merging; ``"timeout"`` after ``duration`` seconds
 (truncated). Every failure costs -100 (``<reason>_penalty``; timeout -50).
 
-``RampMerge-v0`` (:class:`RampMergeV0Env`) is the first version as a preset of the same code: gaps re-selected
-whenever infeasible for the ego, no deadline, success at the instant of alignment with 2 m gaps, Table 1's plain
-Σ|Δd_lng|. A do-nothing policy passes it (docs/environments.md); keep it only to reproduce the results made on it.
+``RampMerge-v0`` (:class:`RampMergeV0Env`) is the first version as a preset of the same code (its
+``DEFAULT_OVERRIDES``): gaps re-selected whenever infeasible for the ego, no deadline, success at the instant of
+alignment with 2 m gaps, Table 1's plain Σ|Δd_lng|, no ``to_deadline`` feature.
+
+Why v1's rules are what they are (a do-nothing policy passes v0), the reference controllers' measured success and
+returns on both versions, and what the discount does to this task: docs/environments.md, "Ramp merge".
 """
 
 from __future__ import annotations
@@ -94,56 +97,39 @@ class RampMergeEnv(DrivingTaskEnv):
         ),
     )
     N_EGO_FEATURES = 9
+    TASK = "ramp_merge"
     CONTROL_ERROR_CHANNELS = ("position_error [10 m]", "speed_error [m/s]")
     JERK_AXIS = "longitudinal"
     TASK_SCHEMA: ClassVar[dict] = {
-        "lanes_count": Key("int", 1, 5),
-        "ego_start": Key("float", 0.0, 100.0),
-        "merge_distance": Key("float", 90.0, 1000.0),
-        "acceleration_lane_length": Key("float", 30.0, 500.0),
-        "acceleration_range": Key("interval", -10.0, 10.0),
-        "min_safe_gap": Key("float", 0.0, 50.0),
-        "safe_time_gap": Key("float", 0.0, 5.0),
-        "open_gap_distance": Key("float", 5.0, 200.0),
-        "gap_reselection": Key("choice", choices=("gone", "infeasible")),
-        "merge_deadline_margin": Key("float_or_none", 0.0, 600.0),
-        "settle_time": Key("float", 0.0, 20.0),
-        "success_min_ttc": Key("float", 0.0, 20.0),
-        "max_forced_braking": Key("float_or_none", 0.0, 20.0),
-        "max_closing_speed": Key("float_or_none", 0.0, 50.0),
-        "closing_speed_headway": Key("float", 0.0, 60.0),
-        "safety_feature": Key("choice", choices=("slot_deviation", "gap_distance")),
+        "lanes_count": Key("int", 1, 5, default=2),
+        "ego_start": Key("float", 0.0, 100.0, default=30.0),  # [m] ego x on the ramp
+        "merge_distance": Key("float", 90.0, 1000.0, default=150.0),  # [m] from the ego start to the merge point (paper §5.1)
+        "acceleration_lane_length": Key("float", 30.0, 500.0, default=100.0),  # [m]
+        "acceleration_range": Key("interval", -10.0, 10.0, default=[-4.5, 2.5]),  # [m/s²] (paper §4.2)
+        "min_safe_gap": Key("float", 0.0, 50.0, default=2.0),  # [m] smallest bumper gap for merging and success
+        # [s] added time gap x follower speed for gap choice and the merge command
+        "safe_time_gap": Key("float", 0.0, 5.0, default=0.5),
+        # [m] target slot distance from the only vehicle of an open-ended gap
+        "open_gap_distance": Key("float", 5.0, 200.0, default=40.0),
+        # re-select only when the gap ceases to exist
+        "gap_reselection": Key("choice", choices=("gone", "infeasible"), default="gone"),
+        # [s] after the selection's ETA; None: no deadline
+        "merge_deadline_margin": Key("float_or_none", 0.0, 600.0, default=3.0),
+        "settle_time": Key("float", 0.0, 20.0, default=3.0),  # [s] the merge window goes on this long after alignment
+        # [s] to the main-lane vehicles ahead and behind, over the window
+        "success_min_ttc": Key("float", 0.0, 20.0, default=1.5),
+        # [m/s²] braking the ego may force on its follower; None: not checked
+        "max_forced_braking": Key("float_or_none", 0.0, 20.0, default=3.0),
+        # [m/s] of the follower at alignment; None: not checked
+        "max_closing_speed": Key("float_or_none", 0.0, 50.0, default=5.0),
+        # [s] ... when the follower is closer than this time headway
+        "closing_speed_headway": Key("float", 0.0, 60.0, default=6.0),
+        # f_s1 argument (rewards.ramp_merge_gap_features)
+        "safety_feature": Key("choice", choices=("slot_deviation", "gap_distance"), default="slot_deviation"),
         "reward_weights": weights_key(RAMP_MERGE_WEIGHTS),
-        **{f"{reason}_penalty": Key("float", -1e6, 0.0) for reason in FAILURES},
+        **{f"{reason}_penalty": Key("float", -1e6, 0.0, default=-100.0) for reason in FAILURES},
+        "timeout_penalty": Key("float", -1e6, 0.0, default=-50.0),
     }
-
-    @classmethod
-    def default_config(cls) -> dict:
-        config = super().default_config()
-        config.update(
-            {
-                "lanes_count": 2,
-                "ego_start": 30.0,  # [m] ego x on the ramp
-                "merge_distance": 150.0,  # [m] from the ego start to the merge point (paper §5.1)
-                "acceleration_lane_length": 100.0,  # [m]
-                "acceleration_range": [-4.5, 2.5],  # [m/s²] (paper §4.2)
-                "min_safe_gap": 2.0,  # [m] smallest bumper gap for merging and success
-                "safe_time_gap": 0.5,  # [s] added time gap x follower speed for gap choice and the merge command
-                "open_gap_distance": 40.0,  # [m] target slot distance from the only vehicle of an open-ended gap
-                "gap_reselection": "gone",  # re-select only when the gap ceases to exist
-                "merge_deadline_margin": 3.0,  # [s] after the selection's ETA; None: no deadline
-                "settle_time": 3.0,  # [s] the merge window goes on this long after alignment
-                "success_min_ttc": 1.5,  # [s] to the main-lane vehicles ahead and behind, over the window
-                "max_forced_braking": 3.0,  # [m/s²] braking the ego may force on its follower; None: not checked
-                "max_closing_speed": 5.0,  # [m/s] of the follower at alignment; None: not checked
-                "closing_speed_headway": 6.0,  # [s] ... when the follower is closer than this time headway
-                "safety_feature": "slot_deviation",  # f_s1 argument (rewards.ramp_merge_gap_features)
-                "reward_weights": dict(RAMP_MERGE_WEIGHTS),
-                **{f"{reason}_penalty": -100.0 for reason in FAILURES},
-                "timeout_penalty": -50.0,
-            }
-        )
-        return config
 
     def _check_task_config(self, config: dict) -> None:
         low, high = config["acceleration_range"]
@@ -440,25 +426,19 @@ class RampMergeV0Env(RampMergeEnv):
 
     The gap is re-selected whenever it is infeasible for the ego (also when the ego is too slow for it), there is no
     merge deadline, success is tested at the instant of alignment (bumper gaps >= 2 m, no TTC, closing-speed or
-    braking check) and f_s1 is Table 1's plain |Δd_lng|; no ``to_deadline`` feature. A do-nothing policy passes
-    it: keep it only to reproduce results made on it.
+    braking check) and f_s1 is Table 1's plain |Δd_lng|; no ``to_deadline`` feature. Keep it only to reproduce
+    results made on it (docs/environments.md: a do-nothing policy passes it).
     """
 
     FEATURES = tuple(f for f in RampMergeEnv.FEATURES if f[0] != "to_deadline")
     N_EGO_FEATURES = RampMergeEnv.N_EGO_FEATURES - 1
-
-    @classmethod
-    def default_config(cls) -> dict:
-        config = super().default_config()
-        config.update(
-            {
-                "gap_reselection": "infeasible",
-                "merge_deadline_margin": None,
-                "settle_time": 0.0,
-                "success_min_ttc": 0.0,
-                "max_forced_braking": None,
-                "max_closing_speed": None,
-                "safety_feature": "gap_distance",
-            }
-        )
-        return config
+    #: The first version's values of v1's keys (the rest are v1's defaults).
+    DEFAULT_OVERRIDES: ClassVar[dict] = {
+        "gap_reselection": "infeasible",
+        "merge_deadline_margin": None,
+        "settle_time": 0.0,
+        "success_min_ttc": 0.0,
+        "max_forced_braking": None,
+        "max_closing_speed": None,
+        "safety_feature": "gap_distance",
+    }

@@ -15,10 +15,8 @@ Config keys of ``reward_weights`` and the symbol each one is:
 - ``"gap_distance"`` = w_s1 (ramp merge): on the longitudinal distances [m] from the ego to the leading and
   lagging vehicle of the target gap (eq. 9 sums over the L adjacent vehicles that exist), measured from the
   target slot (:func:`ramp_merge_gap_features`): Δd*_lng is the distance that vehicle would have from an ego in
-  the slot, so f_s1 is 0 in the slot and grows linearly in both directions. Table 1's plain |Δd_lng| (kept for
-  ``RampMerge-v0``) sums to the gap length wherever the ego is inside the gap and so pulls nowhere; the paper
-  leaves f_s1 open ("can be a power function"), and the distance from a centred, safe slot is the simplest f
-  that pulls toward it.
+  the slot, so f_s1 is 0 in the slot and grows linearly in both directions (``RampMerge-v0``: Table 1's plain
+  |Δd_lng|; why v1 measures from the slot: docs/environments.md, "Reward").
 - ``"lateral_deviation"`` = w_s2 (lane change): on the lateral distance [m] to the target-lane centre line.
 - ``"action"`` = w_c1 (both): on the physical action, yaw acceleration [rad/s²] / longitudinal acceleration [m/s²].
 - ``"yaw_rate"`` = w_c2 (lane change): on the yaw rate [rad/s].
