@@ -38,7 +38,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import CSVOutputFormat
 
-from sb3_quadq.envs.metrics import METRIC_KEYS
+from sb3_quadq.envs.metrics import METRIC_KEYS, TRACE_KEYS
 from sb3_quadq.run_folder import (
     CHECKPOINT_DIR,
     EVALUATIONS_FILE,
@@ -53,7 +53,6 @@ from sb3_quadq.run_folder import (
 
 EPISODE_COLUMNS = ("checkpoint", "timesteps", "episode", "seed", "return", "length", "is_success", "crashed",
                    "termination_reason", "commanded", *METRIC_KEYS)  # fmt: skip
-TRACE_KEYS = ("ego_x", "ego_lateral", "ego_speed", "ego_long_acc", "ego_yaw_rate", "command")
 TRACE_COLUMNS = ("checkpoint", "timesteps", "episode", "step", "time", "action", *TRACE_KEYS)
 
 
