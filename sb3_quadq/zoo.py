@@ -33,6 +33,7 @@ import yaml
 from rl_zoo3.exp_manager import ExperimentManager
 from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER, HYPERPARAMS_SAMPLER
 from rl_zoo3.utils import ALGOS
+from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.utils import set_random_seed
 
 import sb3_quadq  # noqa: F401  (registers the environments)
@@ -205,6 +206,27 @@ def check_checkpoint_files(run_dir: Path, state: dict[str, Any]) -> None:
         raise ValueError(f"--resume: {metrics} has no test episodes of checkpoint(s) {missing}{DAMAGED}")
 
 
+class ResumedModel:
+    """A model as the zoo's ``ExperimentManager.learn`` sees it on a resume; all but ``learn`` is the model's.
+
+    A view rather than ``model.learn`` replaced: an instance attribute would be pickled by every ``model.save``.
+
+    :param model: the model loaded from the checkpoint
+    """
+
+    def __init__(self, model: BaseAlgorithm) -> None:
+        self.model = model
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.model, name)
+
+    def learn(self, total_timesteps: int, **kwargs: Any) -> BaseAlgorithm:
+        """The remaining steps, numbered on from the checkpoint's, so the checkpoints and the budget are the run's."""
+        if total_timesteps == 0:  # learn(0) would still reset the env and open an empty progress_from_<T>.csv
+            return self.model
+        return self.model.learn(total_timesteps, reset_num_timesteps=False, **kwargs)
+
+
 class QuadQExperimentManager(ExperimentManager):
     """
     The RL Zoo's ``ExperimentManager`` with the checkpoint evaluation, resumption, ``--trial-id 0`` honoured and
@@ -352,18 +374,16 @@ class QuadQExperimentManager(ExperimentManager):
             for path in plots.write_figures(self.save_path, self.env_name.gym_id):
                 print(f"Figure: {path}")
 
-    def _learn_resumed(self, model) -> None:
-        # As the zoo's learn(), but the step count goes on, so the checkpoints and the budget are the original run's.
-        kwargs: dict[str, Any] = {"callback": self.callbacks} if self.callbacks else {}
-        if self.log_interval > -1:
-            kwargs["log_interval"] = self.log_interval
+    def _learn_resumed(self, model: BaseAlgorithm) -> None:
+        # The zoo's own learn(), handed a model whose learn() goes on counting steps.
+        callbacks = self.callbacks
+        if self.n_timesteps == 0:
+            # Killed after its last checkpoint: nothing is trained, so no callback starts and the zoo must not end one.
+            self.callbacks = []
         try:
-            if self.n_timesteps > 0:  # 0: killed after its last checkpoint, only the figures and the final model remain
-                model.learn(self.n_timesteps, reset_num_timesteps=False, **kwargs)
-        except KeyboardInterrupt:  # as the zoo: the model is still saved
-            pass
+            super().learn(ResumedModel(model))  # type: ignore[arg-type]
         finally:
-            model.env.close()
+            self.callbacks = callbacks
 
     def _check_hyperparameter_names(self, hyperparams: dict[str, Any]) -> None:
         algo_class = ALGOS[self.algo]

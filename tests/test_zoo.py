@@ -3,6 +3,7 @@
 import subprocess
 import sys
 from pathlib import Path
+from unittest import mock
 
 import optuna
 import pytest
@@ -53,6 +54,39 @@ def test_converter_round_trip():
     assert hyperparams["policy_kwargs"] == {"net_arch": [64, 64]}
 
 
+def resuming_manager(n_timesteps: int, log_interval: int) -> zoo.QuadQExperimentManager:
+    # Only the attributes learn() reads: building a real manager needs an env and a run folder.
+    manager = zoo.QuadQExperimentManager.__new__(zoo.QuadQExperimentManager)
+    manager.algo, manager.n_envs, manager.n_timesteps, manager.log_interval = "quadq", 1, n_timesteps, log_interval
+    manager.resume_state = {"timesteps": 300, "total_timesteps": 300 + n_timesteps}
+    manager.callbacks = [mock.MagicMock(), mock.MagicMock()]
+    return manager
+
+
+@pytest.mark.parametrize(("log_interval", "expected"), [(-1, {}), (-2, {"log_interval": None}), (4, {"log_interval": 4})])
+def test_resume_goes_through_the_zoos_learn(log_interval, expected):
+    """A resume trains the remaining steps, numbered on, with everything rl-zoo3's learn() does around model.learn."""
+    manager = resuming_manager(500, log_interval)
+    model = mock.MagicMock()
+    model.env.close.side_effect = EOFError  # the zoo's guard: a subprocess env that is already gone
+    manager._learn_resumed(model)
+    model.learn.assert_called_once_with(500, reset_num_timesteps=False, callback=manager.callbacks, **expected)
+    manager.callbacks[0].on_training_end.assert_called_once()  # the zoo closes the progress bar
+    model.env.close.assert_called_once()
+
+
+def test_resume_with_nothing_left_to_train():
+    manager = resuming_manager(0, -1)
+    callbacks = manager.callbacks
+    model = mock.MagicMock()
+    manager._learn_resumed(model)
+    model.learn.assert_not_called()
+    callbacks[0].on_training_end.assert_not_called()  # never started
+    model.env.close.assert_called_once()
+    assert manager.callbacks is callbacks
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("algo", ["quadq", "td3", "ddpg", "sac"])
 def test_train_pendulum_each_algo(tmp_path, algo):
     result = train("--algo", algo, "--env", "Pendulum-v1", "-n", "300", "-f", str(tmp_path), "--eval-freq", "-1",
@@ -64,6 +98,7 @@ def test_train_pendulum_each_algo(tmp_path, algo):
     assert dict(config)["learning_starts"] == 100
 
 
+@pytest.mark.slow
 def test_unknown_hyperparameter_is_a_clear_error(tmp_path):
     result = train("--algo", "quadq", "--env", "Pendulum-v1", "-n", "100", "-f", str(tmp_path), "-params", "lerning_rate:0.1",
                    cwd=tmp_path)  # fmt: skip
@@ -71,12 +106,14 @@ def test_unknown_hyperparameter_is_a_clear_error(tmp_path):
     assert "Unknown hyperparameter(s) ['lerning_rate'] for QuadQ" in result.stderr
 
 
+@pytest.mark.slow
 def test_bad_flag_fails(tmp_path):
     result = train("--algo", "quadq", "--env", "Pendulum-v1", "--n-timestep", "x", cwd=tmp_path)
     assert result.returncode == 2
     assert "n-timestep" in result.stderr
 
 
+@pytest.mark.slow
 def test_optimize_then_load_trial_zero(tmp_path):
     storage = f"sqlite:///{tmp_path / 'study.db'}"
     result = train("--algo", "quadq", "--env", "Pendulum-v1", "-n", "400", "-optimize", "--n-trials", "2", "--n-jobs", "1",
