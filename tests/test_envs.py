@@ -8,6 +8,7 @@ import sys
 import gymnasium as gym
 import numpy as np
 import pytest
+import torch as th
 from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3 import TD3
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
@@ -21,6 +22,7 @@ from sb3_quadq.envs.reference_policies import PD_GAINS as PD_GAINS_BY_ENV
 from sb3_quadq.envs.reference_policies import pd_action as reference_pd_action
 from sb3_quadq.envs.rewards import LANE_CHANGE_WEIGHTS, RAMP_MERGE_WEIGHTS, lane_change_reward, ramp_merge_reward
 from sb3_quadq.envs.traffic import TrafficVehicle
+from sb3_quadq.quadq import QuadQ
 
 ENV_IDS = ["LaneChange-v0", "RampMerge-v1"]
 KMH = 1 / 3.6
@@ -302,17 +304,37 @@ def test_render_rgb_array_headless(env_id):
     env.close()
 
 
+def assert_trained(model, network: th.nn.Module, before: list[th.Tensor]) -> None:
+    """300 steps collected and stored, one gradient step each after learning_starts, the network moved and finite."""
+    assert model.num_timesteps == 300
+    assert model.replay_buffer.size() == 300
+    assert np.isfinite(model.replay_buffer.rewards[:300]).all() and np.ptp(model.replay_buffer.actions[:300]) > 0
+    assert model._n_updates == 300 - 100  # train_freq 1, gradient_steps 1
+    after = list(network.parameters())
+    assert any(not th.equal(b, a) for b, a in zip(before, after, strict=True)), "no parameter changed"
+    assert all(th.isfinite(p).all() for p in model.policy.parameters())
+
+
 @pytest.mark.parametrize("env_id", ENV_IDS)
 def test_td3_learns_briefly(env_id):
     model = TD3("MultiInputPolicy", env_id, learning_starts=100, seed=0, policy_kwargs={"net_arch": [32, 32]})
+    before = [p.detach().clone() for p in model.actor.parameters()]
     model.learn(300)
+    assert_trained(model, model.actor, before)  # policy_delay 2: the actor took 100 of the gradient steps
 
 
 @pytest.mark.parametrize("env_id", ENV_IDS)
 def test_quadq_runs(env_id):
-    quadq = pytest.importorskip("sb3_quadq.quadq")
-    model = quadq.QuadQ("QuadQPolicy", env_id, learning_starts=100, seed=0)
+    model = QuadQ("QuadQPolicy", env_id, learning_starts=100, seed=0)
+    before = [p.detach().clone() for p in model.q_net.parameters()]
     model.learn(300)
+    assert_trained(model, model.q_net, before)
+    env = gym.make(env_id)
+    obs, _ = env.reset(seed=0)
+    for deterministic in (True, False):
+        action, _ = model.predict(obs, deterministic=deterministic)
+        assert env.action_space.contains(action), action
+    env.close()
 
 
 @pytest.mark.parametrize("env_id", ["sb3_quadq:RampMerge-v1", "sb3_quadq:LaneChange-v0"])
