@@ -57,6 +57,7 @@ def test_item10_what_sb3_allows_on_purpose_stays_allowed():
     assert model.num_timesteps >= 60
 
 
+@pytest.mark.slow
 def test_item10_train_py_refuses_a_non_positive_budget(tmp_path):
     result = subprocess.run([sys.executable, str(ROOT / "train.py"), "--algo", "quadq", "--env", "Pendulum-v1", "-n", "-5"],
                             capture_output=True, text=True, cwd=tmp_path, timeout=300)  # fmt: skip
@@ -119,6 +120,7 @@ def test_item12_predict_refuses_a_non_finite_observation():
     model.predict(obs, deterministic=True)
 
 
+@pytest.mark.slow
 def test_item8_compare_input(tmp_path):
     from sb3_quadq import compare
 
@@ -138,6 +140,7 @@ def test_item8_compare_input(tmp_path):
         compare.read_run_file(compare.Run("td3", "RampMerge-v1", 0), tmp_path)
 
 
+@pytest.mark.slow
 def test_item8_compare_on_an_env_without_success(tmp_path):
     """Pendulum-v1 has no success measure: the report says '–' instead of dying with KeyError 'success_rate'."""
     result = subprocess.run([sys.executable, "-m", "sb3_quadq.compare", "--algos", "quadq", "--envs", "Pendulum-v1",

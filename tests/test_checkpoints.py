@@ -94,6 +94,7 @@ def test_callback_refuses_other_settings(tmp_path):
         model.learn(100, callback=CheckpointEvalCallback(lambda: gym.make("Pendulum-v1"), tmp_path, 1, 2, verbose=0))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("algo", ["quadq", "td3"])
 @pytest.mark.parametrize("env_id", ["RampMerge-v1", "LaneChange-v0"])
 def test_train_py_writes_the_run_files(tmp_path, algo, env_id):
@@ -118,6 +119,7 @@ def test_train_py_writes_the_run_files(tmp_path, algo, env_id):
     assert (tmp_path / "zoo_plots.pkl").is_file()
 
 
+@pytest.mark.slow
 def test_train_py_resumes_a_killed_run(tmp_path):
     args = ["--algo", "quadq", "--env", "RampMerge-v1", "-n", "1500", "-f", str(tmp_path), "--seed", "0",
             "-params", "learning_starts:100", "--n-checkpoints", "3", "--checkpoint-episodes", "2"]  # fmt: skip
@@ -147,6 +149,7 @@ def test_train_py_resumes_a_killed_run(tmp_path):
     assert len(list(folder.glob("*.monitor.csv"))) == 2  # the archived part and the resumed part
 
 
+@pytest.mark.slow
 def test_resume_restores_vecnormalize(tmp_path):
     """A run with normalize: the checkpoint's VecNormalize statistics come back on resume."""
     args = ["--algo", "quadq", "--env", "RampMerge-v1", "-n", "400", "-f", str(tmp_path), "--seed", "0",
@@ -167,6 +170,7 @@ def test_resume_restores_vecnormalize(tmp_path):
     assert read_state(folder)["completed"] == 2
 
 
+@pytest.mark.slow
 def test_bad_flags(tmp_path):
     result = subprocess.run(train_cmd("--algo", "quadq", "--env", "RampMerge-v1", "--n-checkpoints", "-1"),
                             capture_output=True, text=True, cwd=tmp_path)  # fmt: skip
@@ -179,6 +183,7 @@ def test_bad_flags(tmp_path):
     assert result.returncode != 0 and "no completed checkpoint" in result.stderr
 
 
+@pytest.mark.slow
 def test_plots_command_for_pendulum(tmp_path):
     """Other envs get Fig. 4 and 5; Fig. 6 exists only for the driving tasks."""
     model = QuadQ("QuadQPolicy", "Pendulum-v1", seed=0, learning_starts=50)
@@ -190,6 +195,7 @@ def test_plots_command_for_pendulum(tmp_path):
     assert result.returncode == 2 and "is not a folder" in result.stderr
 
 
+@pytest.mark.slow
 def test_results_table_replaces_the_readme_block(tmp_path):
     from sb3_quadq.results import BEGIN, END, main
 

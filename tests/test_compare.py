@@ -90,6 +90,7 @@ def child_of(log_folder: Path) -> int | None:
     return None
 
 
+@pytest.mark.slow
 def test_local_matrix_kill_rerun_and_report(tmp_path):
     out = tmp_path / "report"
     cmd = [sys.executable, "-m", "sb3_quadq.compare", "--algos", "quadq-mlp", "td3", *TINY, "--n-timesteps", "1500",
@@ -170,6 +171,7 @@ def pid_alive(pid: int, timeout: float) -> bool:
     return True
 
 
+@pytest.mark.slow
 def test_ctrl_c_stops_the_trainings_and_starts_no_queued_run_and_kill_9_leaves_no_orphan(tmp_path):
     out = tmp_path / "report"
     cmd = [sys.executable, "-m", "sb3_quadq.compare", "--algos", "quadq-mlp", "td3", *TINY, "--n-timesteps", "100000",
@@ -203,6 +205,7 @@ def test_after_a_ctrl_c_the_next_invocation_in_the_same_process_starts_its_runs(
     assert not compare._TRAININGS.stopping
 
 
+@pytest.mark.slow
 def test_ray_backend(tmp_path):
     ray = pytest.importorskip("ray")
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
@@ -219,6 +222,7 @@ def test_ray_backend(tmp_path):
     assert dict(config)["pretrain_steps"] == 0
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not (shutil.which("chromium") and shutil.which("chromedriver")), reason="needs chromium, chromedriver")
 def test_report_renders_in_headless_chromium(tmp_path):
     pytest.importorskip("selenium")

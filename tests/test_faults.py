@@ -13,10 +13,13 @@ import time
 from pathlib import Path
 
 import pandas as pd
+import pytest
 from stable_baselines3.common.monitor import load_results
 
 from sb3_quadq import QuadQ
 from sb3_quadq.evaluation import read_state
+
+pytestmark = pytest.mark.slow  # every test runs train.py or compare end to end
 
 ROOT = Path(__file__).resolve().parents[1]
 N_STEPS = 900

@@ -6,8 +6,9 @@ from stable_baselines3.common.evaluation import evaluate_policy
 
 from sb3_quadq import QuadQ
 
+pytestmark = pytest.mark.slow  # 10,000 and 20,000 steps
 
-@pytest.mark.slow
+
 def test_pendulum_mlp_action_net_learns():
     """NAF-style QuadQ (MLP μ) reaches a mean return of at least −400 on Pendulum-v1 within 20,000 steps."""
     model = QuadQ(

@@ -128,6 +128,7 @@ def test_invalid_flags_are_clear_errors(tmp_path, conf_file, capsys, flags, mess
 # -- studies ---------------------------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_sqlite_study_end_to_end(tmp_path, conf_file):
     out, storage = tmp_path / "out", sqlite(tmp_path)
     result = subprocess.run(tune_cmd(*tiny_args(conf_file, out, storage, "e2e", 2)), capture_output=True, text=True,
@@ -172,6 +173,7 @@ def test_sqlite_study_end_to_end(tmp_path, conf_file):
         tune_rewards.main(tiny_args(conf_file, out, storage, "e2e", 0, "--export", "7"))
 
 
+@pytest.mark.slow
 @pytest.mark.filterwarnings("ignore:Fixed parameter action with value 5000000.0 is out of range")
 def test_failed_trial_is_recorded_and_the_study_continues(tmp_path, conf_file):
     out, storage = tmp_path / "out", sqlite(tmp_path)
@@ -188,6 +190,7 @@ def test_failed_trial_is_recorded_and_the_study_continues(tmp_path, conf_file):
     assert list(pd.read_csv(out / "pareto_front.csv")["number"]) == [1]
 
 
+@pytest.mark.slow
 def test_ctrl_c_leaves_the_storage_consistent(tmp_path, conf_file):
     out, storage = tmp_path / "out", sqlite(tmp_path)
     process = subprocess.Popen(tune_cmd(*tiny_args(conf_file, out, storage, "int", 3)), stdout=subprocess.PIPE,
@@ -213,6 +216,7 @@ def test_ctrl_c_leaves_the_storage_consistent(tmp_path, conf_file):
     assert (out / "trials.csv").is_file()
 
 
+@pytest.mark.slow
 def test_scalarized_study_reports_each_checkpoint(tmp_path, conf_file):
     out, storage = tmp_path / "out", sqlite(tmp_path)
     tune_rewards.main(tiny_args(conf_file, out, storage, "scalar", 2, "--scalarize", "--pruner-startup-trials", "1",
@@ -237,6 +241,7 @@ def postgres_url() -> str:
     return url
 
 
+@pytest.mark.slow
 def test_two_workers_on_one_postgres_server(tmp_path, conf_file):
     url = postgres_url()  # set: the server must be reachable (a failure here is a real failure)
     from sqlalchemy.engine import make_url
@@ -284,6 +289,7 @@ def test_a_second_study_cannot_take_over_the_out_folder(tmp_path, conf_file):
     tune_rewards.main(tiny_args(conf_file, out, storage, "first", 0))  # the same study continues
 
 
+@pytest.mark.slow
 def test_a_command_whose_trials_all_failed_exits_non_zero(tmp_path, conf_file):
     out, storage = tmp_path / "out", sqlite(tmp_path)
     tune_rewards.main(tiny_args(conf_file, out, storage, "failing", 0, "--no-paper-trial"))
@@ -293,6 +299,7 @@ def test_a_command_whose_trials_all_failed_exits_non_zero(tmp_path, conf_file):
     assert (out / "trials.csv").is_file()  # the outputs are still written
 
 
+@pytest.mark.slow
 def test_a_trial_whose_worker_died_after_its_training_is_recorded(tmp_path, conf_file):
     out, storage = tmp_path / "out", sqlite(tmp_path)
     tune_rewards.main(tiny_args(conf_file, out, storage, "died", 0))  # creates the study, the paper's weights enqueued
