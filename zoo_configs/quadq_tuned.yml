@@ -32,13 +32,15 @@ LaneChange-v0:
   exploration_noise_std: 0.1
 
 # QuadQ on RampMerge-v1 with the same two changes as on RampMerge-v0 below (gamma 0.99, buffer 100000), the paper's
-# settings and budget otherwise (4000 episodes of the scripted PD's mean length, 127 steps: 500k steps).
-# Seeds 0/1/2, 12 checkpoints x 100 scenarios: 75/93/92 % safe-merge success, 0 % collisions at 500k steps; seed 0
-# was at 92 % at 417k and 458k and drifted at the end (README results). The learning rate is constant here.
+# settings and budget otherwise (4000 episodes of the scripted PD's mean length, 127 steps: 500k steps), and the
+# learning rate 1e-3 decayed linearly to 0 over the run (as on the lane change).
+# Seeds 0/1/2, 12 checkpoints x 100 scenarios, safe-merge success at 500k steps: 94/86/92 % with lin_1e-3,
+# 75/93/92 % with the constant 1e-3 (seed 0 was at 92 % at 417k and 458k and drifted to 75 %), 0 % collisions in
+# every run (README results).
 RampMerge-v1: &ramp_merge
   n_timesteps: 500000
   policy: 'QuadQPolicy'
-  learning_rate: !!float 1e-3
+  learning_rate: lin_1e-3
   buffer_size: 100000
   learning_starts: 100
   batch_size: 64
@@ -60,3 +62,4 @@ RampMerge-v1: &ramp_merge
 RampMerge-v0:
   <<: *ramp_merge
   n_timesteps: 400000
+  learning_rate: !!float 1e-3  # the constant rate of the results above
