@@ -167,8 +167,9 @@ class RunFolder:
         return self._completed_rows(TRACES_FILE)
 
     def checkpoints(self) -> dict[int, pd.DataFrame]:
-        """The test episodes of each completed checkpoint, by index."""
-        return {int(k): rows for k, rows in self.episodes().groupby("checkpoint")}
+        """The test episodes of each completed checkpoint, by index (none before the first)."""
+        episodes = self.episodes()
+        return {int(k): rows for k, rows in episodes.groupby("checkpoint")} if len(episodes) else {}
 
     def _completed_rows(self, name: str) -> pd.DataFrame:
         path, state = self.path / name, self.state

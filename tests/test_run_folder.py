@@ -1,0 +1,56 @@
+"""RunFolder, the one reader of a train.py run folder: what it gives before, during and after the checkpoints."""
+
+import json
+
+import numpy as np
+import pandas as pd
+
+from sb3_quadq.run_folder import RunFolder, checkpoint_summary
+
+
+def write_state(run: RunFolder, completed: int, n_eval_episodes: int = 2) -> None:
+    (run.path / "checkpoints").mkdir(parents=True, exist_ok=True)
+    state = {"completed": completed, "n_checkpoints": 3, "timesteps": 100 * completed, "n_eval_episodes": n_eval_episodes}
+    (run.path / "checkpoints" / "state.json").write_text(json.dumps(state))
+
+
+def write_metrics(run: RunFolder, checkpoints: list[int], returns: float = -1.0) -> None:
+    rows = [{"checkpoint": k, "timesteps": 100 * k, "episode": i, "return": returns, "is_success": float(i == 0),
+             "crashed": 0.0, "commanded": 1.0} for k in checkpoints for i in range(2)]  # fmt: skip
+    pd.DataFrame(rows).to_csv(run.path / "checkpoint_metrics.csv", index=False)
+
+
+def test_a_run_before_its_first_checkpoint(tmp_path):
+    run = RunFolder(tmp_path / "quadq" / "RampMerge-v1_1")
+    run.path.mkdir(parents=True)
+    assert run.state is None and run.timing == {} and run.args == {}
+    assert run.episodes().empty and run.traces().empty and run.checkpoints() == {} and run.training_log().empty
+    assert run.algo == "quadq" and run.env_id == "RampMerge-v1"
+    assert np.isnan(run.train_steps_per_s)
+    assert run.incomplete() == "no completed checkpoint"
+    write_state(run, 1)  # the state written, the metrics file not (or lost)
+    assert run.checkpoints() == {}
+    assert RunFolder.find(tmp_path)[0].path == run.path
+
+
+def test_rows_of_a_checkpoint_in_progress_are_dropped(tmp_path):
+    run = RunFolder(tmp_path / "td3" / "LaneChange-v0_2")
+    run.path.mkdir(parents=True)
+    write_state(run, 1)
+    write_metrics(run, [1, 2])  # checkpoint 2's rows written, its state not yet
+    assert list(run.checkpoints()) == [1] and len(run.episodes()) == 2
+    assert run.incomplete() == ""
+    summary = checkpoint_summary(run.checkpoints()[1])
+    assert summary["episodes"] == 2 and summary["success_rate"] == 0.5 and summary["success_rate_commanded"] == 0.5
+    assert np.isnan(summary["rms_jerk"])  # a column the run did not write
+
+
+def test_incomplete_results_are_named(tmp_path):
+    run = RunFolder(tmp_path / "quadq" / "RampMerge-v1_1")
+    run.path.mkdir(parents=True)
+    write_state(run, 2, n_eval_episodes=3)
+    write_metrics(run, [1, 2])
+    assert run.incomplete() == "checkpoint_metrics.csv has 2 of the 3 test episodes of checkpoint 1"
+    write_state(run, 2, n_eval_episodes=2)
+    write_metrics(run, [1, 2], returns=float("nan"))
+    assert run.incomplete() == "checkpoint_metrics.csv has a non-finite test return at checkpoint 1"
