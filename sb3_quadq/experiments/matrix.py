@@ -86,7 +86,7 @@ def read_run_file(run: Run, out: Path) -> dict[str, Any]:
 
 def code_commit() -> str | None:
     """The git commit of this sb3-quadq checkout (marked when it has uncommitted changes); ``None`` outside git."""
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]  # sb3_quadq/experiments/matrix.py -> the checkout
     if not (root / ".git").exists() or shutil.which("git") is None:
         return None
     commit = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip()
