@@ -1,4 +1,20 @@
-from sb3_quadq.quadq.policies import MlpPolicy, MultiInputPolicy, QuadQPolicy, pid_action
+from sb3_quadq.quadq.policies import (
+    CnnPolicy,
+    MlpPolicy,
+    MultiInputPolicy,
+    QuadQPolicy,
+    UnsupportedActionSpaceError,
+    pid_action,
+)
 from sb3_quadq.quadq.quadq import NonFiniteTrainingError, QuadQ
 
-__all__ = ["MlpPolicy", "MultiInputPolicy", "NonFiniteTrainingError", "QuadQ", "QuadQPolicy", "pid_action"]
+__all__ = [
+    "CnnPolicy",
+    "MlpPolicy",
+    "MultiInputPolicy",
+    "NonFiniteTrainingError",
+    "QuadQ",
+    "QuadQPolicy",
+    "UnsupportedActionSpaceError",
+    "pid_action",
+]

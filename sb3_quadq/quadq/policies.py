@@ -8,7 +8,7 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.policies import BaseModel, BasePolicy
-from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, CombinedExtractor, FlattenExtractor
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, CombinedExtractor, FlattenExtractor, NatureCNN
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 from torch.nn import functional as F
@@ -18,6 +18,22 @@ CONTROL_ERROR_RATE_KEY = "control_error_rate"
 ACTION_NETS = ("auto", "pid", "mlp")
 M_STRUCTURES = ("full", "diagonal")
 PID_HEADS = ("a_max", "beta_sen", "t_trs")
+MU_HEADS = ("mu", *PID_HEADS)
+
+
+class UnsupportedActionSpaceError(TypeError, AssertionError):
+    """
+    QuadQ needs a continuous Box action space (the Q-function is quadratic in the action).
+
+    Also an ``AssertionError``, what SB3's algorithms raise for an unsupported action space, so that code written
+    against SB3 catches it the same way.
+    """
+
+    def __init__(self, action_space: spaces.Space) -> None:
+        self.action_space = action_space
+        super().__init__(
+            f"QuadQ needs a continuous Box action space (the Q-function is quadratic in the action), got {action_space}"
+        )
 
 
 def has_control_error(observation_space: spaces.Space) -> bool:
@@ -143,7 +159,8 @@ class QuadraticQNetwork(BaseModel):
 
     :param observation_space: Observation space
     :param action_space: Action space (Box)
-    :param features_extractor: Features extractor shared by all heads
+    :param features_extractor: Features extractor of the M and V heads, and of the μ heads unless
+        ``mu_features_extractor`` is given
     :param features_dim: Number of features
     :param net_arch: Hidden layers of each head: ``{"m": [...], "value": [...], "mu": [...]}``; ``"mu"`` is the MLP
         action network, or each of the three PID networks unless ``"a_max"``, ``"beta_sen"``, ``"t_trs"`` are given
@@ -157,6 +174,8 @@ class QuadraticQNetwork(BaseModel):
     :param mu_preactivation_bound: Bound b on the raw μ outputs (a_max and the MLP's tanh input: |x| ≤ b; β_sen and
         T_trs: x ≥ −b) enforced by the penalty ``mu_bound_penalty``; ``None`` disables it
     :param normalize_images: Whether to normalize images or not, dividing by 255.0
+    :param mu_features_extractor: A features extractor of the μ heads alone (same ``features_dim``); ``None``: they
+        share ``features_extractor``
     """
 
     def __init__(
@@ -174,10 +193,12 @@ class QuadraticQNetwork(BaseModel):
         pid_error_to_action: list[list[float]] | None = None,
         mu_preactivation_bound: float | None = 5.0,
         normalize_images: bool = True,
+        mu_features_extractor: BaseFeaturesExtractor | None = None,
     ) -> None:
         super().__init__(
             observation_space, action_space, features_extractor=features_extractor, normalize_images=normalize_images
         )
+        self.mu_features_extractor = mu_features_extractor
         self.mu_preactivation_bound = mu_preactivation_bound
         self.action_dim = int(np.prod(action_space.shape))
         self.action_net = action_net
@@ -196,14 +217,16 @@ class QuadraticQNetwork(BaseModel):
         else:
             out_dims["mu"] = self.action_dim
         self.head_names = list(out_dims)
-        # Heads with the same hidden layers are evaluated as one stacked network.
-        groups: dict[tuple[int, ...], list[str]] = {}
+        # Heads with the same hidden layers and the same input features are evaluated as one stacked network.
+        groups: dict[tuple[tuple[int, ...], bool], list[str]] = {}
         for name in self.head_names:
-            groups.setdefault(tuple(net_arch[name]), []).append(name)
+            own_features = mu_features_extractor is not None and name in MU_HEADS
+            groups.setdefault((tuple(net_arch[name]), own_features), []).append(name)
         self.groups = list(groups.values())
+        self.group_mu_features = [own_features for _, own_features in groups]
         self.head_nets = nn.ModuleList(
             StackedMLP(features_dim, list(arch), [out_dims[name] for name in names], activation_fn)
-            for arch, names in groups.items()
+            for (arch, _), names in groups.items()
         )
 
     def _build_m_layout(self) -> None:
@@ -250,9 +273,12 @@ class QuadraticQNetwork(BaseModel):
     def heads(self, obs: PyTorchObs) -> dict[str, th.Tensor]:
         """Raw outputs of every head (before the positivity transforms)."""
         features = self.extract_features(obs, self.features_extractor)
+        mu_features = features
+        if self.mu_features_extractor is not None:
+            mu_features = self.extract_features(obs, self.mu_features_extractor)
         outputs: dict[str, th.Tensor] = {}
-        for names, net in zip(self.groups, self.head_nets, strict=True):
-            outputs.update(zip(names, net(features), strict=True))
+        for names, net, own in zip(self.groups, self.head_nets, self.group_mu_features, strict=True):
+            outputs.update(zip(names, net(mu_features if own else features), strict=True))
         return outputs
 
     def pid_terms(self, heads: dict[str, th.Tensor]) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
@@ -388,12 +414,17 @@ class QuadQPolicy(BasePolicy):
         (see ``QuadraticQNetwork.mu_bound_penalty``); with 5, a_max stays in [0.007, 0.993] of the room in the box.
         ``None`` disables it (the paper has no such term)
     :param features_extractor_class: Features extractor; ``None`` picks ``CombinedExtractor`` for Dict observations
-        and ``FlattenExtractor`` otherwise
+        and ``FlattenExtractor`` otherwise (as TD3's ``MlpPolicy``, an image given to it is normalised and flattened;
+        ``CnnPolicy`` uses ``NatureCNN``)
     :param features_extractor_kwargs: Keyword arguments to pass to the features extractor
     :param normalize_images: Whether to normalize images or not, dividing by 255.0
     :param optimizer_class: The optimizer to use, ``th.optim.Adam`` by default (paper)
     :param optimizer_kwargs: Additional keyword arguments, excluding the learning rate, to pass to the optimizer
         (default for Adam: ``{"fused": True}``, the fastest kernel for these small networks)
+    :param share_features_extractor: Whether the μ heads share the features extractor of the M and V heads (one
+        network trained by one loss, as DQN, so shared by default). With a trainable extractor (a CNN), ``False``
+        gives μ its own, so that pre-training really leaves μ(s) unchanged: a shared one keeps learning for M and V
+        and moves the features μ reads
     """
 
     q_net: QuadraticQNetwork
@@ -417,9 +448,10 @@ class QuadQPolicy(BasePolicy):
         normalize_images: bool = True,
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
+        share_features_extractor: bool = True,
     ) -> None:
         if not isinstance(action_space, spaces.Box):
-            raise TypeError(f"QuadQPolicy needs a Box action space, got {type(action_space).__name__}")
+            raise UnsupportedActionSpaceError(action_space)
         if features_extractor_class is None:
             features_extractor_class = CombinedExtractor if isinstance(observation_space, spaces.Dict) else FlattenExtractor
         if optimizer_kwargs is None and optimizer_class is th.optim.Adam:
@@ -446,6 +478,7 @@ class QuadQPolicy(BasePolicy):
             raise ValueError(f"mu_preactivation_bound must be > 0 or None, got {mu_preactivation_bound}")
         self.net_arch = net_arch
         self.activation_fn = activation_fn
+        self.share_features_extractor = share_features_extractor
         self.net_args = {
             "observation_space": self.observation_space,
             "action_space": self.action_space,
@@ -508,6 +541,8 @@ class QuadQPolicy(BasePolicy):
     def make_q_net(self) -> QuadraticQNetwork:
         # Make sure we always have separate networks for features extractors etc
         net_args = self._update_features_extractor(self.net_args, features_extractor=None)
+        if not self.share_features_extractor:
+            net_args["mu_features_extractor"] = self.make_features_extractor()
         return QuadraticQNetwork(**net_args).to(self.device)
 
     def forward(self, obs: PyTorchObs, deterministic: bool = True) -> th.Tensor:
@@ -570,6 +605,7 @@ class QuadQPolicy(BasePolicy):
                 optimizer_kwargs=self.optimizer_kwargs,
                 features_extractor_class=self.features_extractor_class,
                 features_extractor_kwargs=self.features_extractor_kwargs,
+                share_features_extractor=self.share_features_extractor,
             )
         )
         return data
@@ -578,3 +614,70 @@ class QuadQPolicy(BasePolicy):
 # QuadQPolicy already picks CombinedExtractor for Dict observations and FlattenExtractor otherwise.
 MlpPolicy = QuadQPolicy
 MultiInputPolicy = QuadQPolicy
+
+
+class CnnPolicy(QuadQPolicy):
+    """
+    QuadQPolicy for image observations: ``NatureCNN`` features for the M, V and μ heads.
+
+    As for TD3's ``CnnPolicy``, a channel-last image is transposed by ``VecTransposeImage`` and a uint8 one divided
+    by 255 (``normalize_images``). The heads keep the paper's ``net_arch=[64, 64]``.
+
+    :param observation_space: Observation space (an image Box)
+    :param action_space: Action space (must be a Box)
+    :param lr_schedule: Learning rate schedule (could be constant)
+    :param net_arch: Hidden layers of the heads (see ``QuadQPolicy``)
+    :param activation_fn: Activation function
+    :param action_net: ``"mlp"`` or ``"auto"`` (the PID network needs a Dict observation: use ``MultiInputPolicy``)
+    :param m_structure: ``"full"`` or ``"diagonal"`` M
+    :param m_diag_min: Lower bound of the diagonal of L (M = −½ L Lᵀ)
+    :param pid_t_trs_min: Lower bound of the PID transition time T_trs
+    :param pid_error_to_action: (n_actions, n_errors) matrix mapping error channels to actions
+    :param mu_preactivation_bound: Bound on the raw outputs of the μ heads (``None`` disables the penalty)
+    :param features_extractor_class: Features extractor, ``NatureCNN`` by default
+    :param features_extractor_kwargs: Keyword arguments to pass to the features extractor
+    :param normalize_images: Whether to normalize images or not, dividing by 255.0
+    :param optimizer_class: The optimizer to use, ``th.optim.Adam`` by default (paper)
+    :param optimizer_kwargs: Additional keyword arguments, excluding the learning rate, to pass to the optimizer
+    :param share_features_extractor: Whether the μ heads share the CNN of the M and V heads
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Box,
+        lr_schedule: Schedule,
+        net_arch: list[int] | dict[str, list[int]] | None = None,
+        activation_fn: type[nn.Module] = nn.ReLU,
+        action_net: str = "auto",
+        m_structure: str = "full",
+        m_diag_min: float = 1e-3,
+        pid_t_trs_min: float = 0.1,
+        pid_error_to_action: list[list[float]] | None = None,
+        mu_preactivation_bound: float | None = 5.0,
+        features_extractor_class: type[BaseFeaturesExtractor] | None = NatureCNN,
+        features_extractor_kwargs: dict[str, Any] | None = None,
+        normalize_images: bool = True,
+        optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
+        optimizer_kwargs: dict[str, Any] | None = None,
+        share_features_extractor: bool = True,
+    ) -> None:
+        super().__init__(
+            observation_space,
+            action_space,
+            lr_schedule,
+            net_arch,
+            activation_fn,
+            action_net,
+            m_structure,
+            m_diag_min,
+            pid_t_trs_min,
+            pid_error_to_action,
+            mu_preactivation_bound,
+            features_extractor_class,
+            features_extractor_kwargs,
+            normalize_images,
+            optimizer_class,
+            optimizer_kwargs,
+            share_features_extractor,
+        )

@@ -8,18 +8,29 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.noise import ActionNoise, NormalActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
-from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, ReplayBufferSamples, Schedule
-from stable_baselines3.common.utils import polyak_update
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, ReplayBufferSamples, Schedule, TrainFrequencyUnit
+from stable_baselines3.common.utils import get_parameters_by_name, polyak_update
 from torch.nn import functional as F
 
-from sb3_quadq.quadq.policies import MlpPolicy, MultiInputPolicy, QuadQPolicy, QuadraticQNetwork
+from sb3_quadq.quadq.policies import (
+    CnnPolicy,
+    MlpPolicy,
+    MultiInputPolicy,
+    QuadQPolicy,
+    QuadraticQNetwork,
+    UnsupportedActionSpaceError,
+)
 
 SelfQuadQ = TypeVar("SelfQuadQ", bound="QuadQ")
 
 LOSSES = ("mse", "huber")
+# "auto" pre-training: the paper's schedule, at most this fraction of the first learn() call's gradient steps.
+PAPER_PRETRAIN_STEPS = 1_000
+AUTO_PRETRAIN_FRACTION = 0.1
 
 
 class NonFiniteTrainingError(FloatingPointError):
@@ -78,15 +89,17 @@ class QuadQ(OffPolicyAlgorithm):
     The defaults are the paper's §5.2 values (Adam, replay memory 2000, batch 64, γ 0.95, hard target update every
     1000 steps, learning rate 0.001 as for the ramp merge). The paper gives neither the exploration noise, nor the
     warm-up, nor the length of pre-training: ours are ``exploration_noise_std=0.1``, ``learning_starts=100`` (as SB3)
-    and ``pretrain_steps=1000`` (the first target-update period).
+    and ``pretrain_steps="auto"``: 1000 gradient steps (the first target-update period), fewer on short runs.
 
-    :param policy: The policy model to use (QuadQPolicy, MlpPolicy, MultiInputPolicy)
+    :param policy: The policy model to use (QuadQPolicy, MlpPolicy, CnnPolicy, MultiInputPolicy)
     :param env: The environment to learn from (if registered in Gym, can be str)
     :param learning_rate: learning rate for Adam, constant or a function of the remaining progress (from 1 to 0)
     :param buffer_size: size of the replay buffer (paper: replay memory 2000)
     :param learning_starts: how many steps of the model to collect transitions for before learning starts
     :param batch_size: Minibatch size for each gradient update (paper: 64)
-    :param tau: the target update coefficient: 1 for a hard copy (paper), < 1 for Polyak averaging
+    :param tau: the target update coefficient: 1 for a hard copy (paper), < 1 for Polyak averaging. Unlike SB3's
+        algorithms, 0 is refused: the target would keep its random initial weights and the TD target never improve;
+        to hold the target on purpose, set ``target_update_interval`` beyond the run's gradient steps
     :param gamma: the discount factor (paper: 0.95)
     :param train_freq: Update the model every ``train_freq`` steps. Alternatively pass a tuple of frequency and unit
         like ``(5, "step")`` or ``(2, "episode")``.
@@ -102,7 +115,11 @@ class QuadQ(OffPolicyAlgorithm):
     :param target_update_interval: update the target network every ``target_update_interval`` gradient steps;
         ``None``: 1000 (paper) with a hard copy (``tau=1``), every step with Polyak averaging (``tau<1``)
     :param pretrain_steps: number of initial gradient steps during which only M and V are trained and μ is frozen
-        (paper Algorithm 1 and §3.3); all weights are trained jointly afterwards
+        (paper Algorithm 1 and §3.3); all weights are trained jointly afterwards. ``"auto"``: 1000 (the paper's
+        schedule), but at most a tenth of the gradient steps of the first ``learn()`` call (0 with ``train_freq`` in
+        episodes and a fixed ``gradient_steps``, where that number is not known in advance), so that a short run
+        trains μ for most of it; resolved to an integer at that call. Pass ``1000`` for the paper's schedule on any
+        budget
     :param loss: ``"mse"`` (paper) or ``"huber"`` TD loss
     :param max_grad_norm: clip the gradient norm to this value (``None``: no clipping, as the paper)
     :param stats_window_size: Window size for the rollout logging
@@ -117,6 +134,7 @@ class QuadQ(OffPolicyAlgorithm):
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
         "QuadQPolicy": QuadQPolicy,
         "MlpPolicy": MlpPolicy,
+        "CnnPolicy": CnnPolicy,
         "MultiInputPolicy": MultiInputPolicy,
     }
     policy: QuadQPolicy
@@ -142,7 +160,7 @@ class QuadQ(OffPolicyAlgorithm):
         optimize_memory_usage: bool = False,
         n_steps: int = 1,
         target_update_interval: int | None = None,
-        pretrain_steps: int = 1_000,
+        pretrain_steps: int | str = "auto",
         loss: str = "mse",
         max_grad_norm: float | None = None,
         stats_window_size: int = 100,
@@ -181,16 +199,14 @@ class QuadQ(OffPolicyAlgorithm):
             device=device,
             seed=seed,
             sde_support=False,
-            # Checked below with a TypeError instead of the base class's assert.
+            # Checked below, with an error that is both a TypeError and the base class's AssertionError.
             supported_action_spaces=None,
             support_multi_env=True,
         )
         # Without an env (``QuadQ.load(path)``) the base class sets no action_space: the saved one is restored later.
         action_space = getattr(self, "action_space", None)
         if action_space is not None and not isinstance(action_space, spaces.Box):
-            raise TypeError(
-                f"QuadQ needs a continuous Box action space (the Q-function is quadratic in the action), got {action_space}"
-            )
+            raise UnsupportedActionSpaceError(action_space)
         self.target_update_interval = target_update_interval
         self.pretrain_steps = pretrain_steps
         self.loss = loss
@@ -204,7 +220,7 @@ class QuadQ(OffPolicyAlgorithm):
     def _check_arguments(
         gamma: float,
         tau: float,
-        pretrain_steps: int,
+        pretrain_steps: int | str,
         target_update_interval: int,
         loss: str,
         max_grad_norm: float | None,
@@ -214,8 +230,8 @@ class QuadQ(OffPolicyAlgorithm):
             raise ValueError(f"gamma must be in [0, 1], got {gamma}")
         if not 0.0 < tau <= 1.0:
             raise ValueError(f"tau must be in (0, 1] (1 = hard target update), got {tau}")
-        if not isinstance(pretrain_steps, int | np.integer) or pretrain_steps < 0:
-            raise ValueError(f"pretrain_steps must be an integer >= 0, got {pretrain_steps!r}")
+        if pretrain_steps != "auto" and (not isinstance(pretrain_steps, int | np.integer) or pretrain_steps < 0):
+            raise ValueError(f'pretrain_steps must be an integer >= 0 or "auto", got {pretrain_steps!r}')
         if not isinstance(target_update_interval, int | np.integer) or target_update_interval < 1:
             raise ValueError(f"target_update_interval must be an integer >= 1, got {target_update_interval!r}")
         if loss not in LOSSES:
@@ -229,9 +245,13 @@ class QuadQ(OffPolicyAlgorithm):
         super()._setup_model()
         self._create_aliases()
         if self.action_noise is None and self.exploration_noise_std > 0:
-            # Gaussian exploration on μ (paper §3.3), in the normalised action box.
-            n_actions = int(np.prod(self.action_space.shape))
-            self.action_noise = NormalActionNoise(np.zeros(n_actions), self.exploration_noise_std * np.ones(n_actions))
+            # Gaussian exploration on μ (paper §3.3), in the normalised action box, in its shape: SB3 adds it to the
+            # (n_envs, *action_space.shape) actions.
+            shape = self.action_space.shape
+            self.action_noise = NormalActionNoise(np.zeros(shape), self.exploration_noise_std * np.ones(shape))
+        # Running stats of batch norm (in a custom features extractor) are buffers: copied, not averaged, as in TD3.
+        self.batch_norm_stats = get_parameters_by_name(self.q_net, ["running_"])
+        self.batch_norm_stats_target = get_parameters_by_name(self.q_net_target, ["running_"])
         self._loss_fn = F.mse_loss if self.loss == "mse" else F.smooth_l1_loss
 
     def _create_aliases(self) -> None:
@@ -241,7 +261,33 @@ class QuadQ(OffPolicyAlgorithm):
     @property
     def pretraining(self) -> bool:
         """Whether the next gradient step is a pre-training step (μ frozen, only M and V trained)."""
-        return self._n_updates < self.pretrain_steps
+        # "auto" is resolved by learn(); a train() call before it does not pre-train.
+        return self.pretrain_steps != "auto" and self._n_updates < self.pretrain_steps
+
+    def _planned_gradient_steps(self, total_timesteps: int) -> int | None:
+        """Gradient steps a ``learn()`` call up to ``total_timesteps`` will take; ``None`` when episodes decide."""
+        env_steps = max(0, total_timesteps - max(self.num_timesteps, int(self.learning_starts)))
+        if self.gradient_steps < 0:  # as many as env steps
+            return env_steps
+        if self.train_freq.unit == TrainFrequencyUnit.STEP:
+            return env_steps * self.gradient_steps // (self.train_freq.frequency * self.n_envs)
+        return None
+
+    def _setup_learn(
+        self,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        reset_num_timesteps: bool = True,
+        tb_log_name: str = "run",
+        progress_bar: bool = False,
+    ) -> tuple[int, BaseCallback]:
+        total_timesteps, callback = super()._setup_learn(total_timesteps, callback, reset_num_timesteps, tb_log_name,
+                                                         progress_bar)  # fmt: skip
+        if self.pretrain_steps == "auto":
+            planned = self._planned_gradient_steps(total_timesteps)
+            fraction = 0 if planned is None else int(AUTO_PRETRAIN_FRACTION * planned)
+            self.pretrain_steps = min(PAPER_PRETRAIN_STEPS, fraction)
+        return total_timesteps, callback
 
     def td_target(self, replay_data: ReplayBufferSamples) -> th.Tensor:
         """y = r + γ (1 − done) V_target(s'): the max over a' of the target Q is V_target(s') by eq. 3."""
@@ -279,6 +325,7 @@ class QuadQ(OffPolicyAlgorithm):
             self._n_updates += 1
             if self._n_updates % self.target_update_interval == 0:
                 polyak_update(self.q_net.parameters(), self.q_net_target.parameters(), self.tau)
+                polyak_update(self.batch_norm_stats, self.batch_norm_stats_target, 1.0)
 
         if losses:
             self._record_train_stats(np.mean(losses), out, penalty, pretraining)
@@ -362,7 +409,9 @@ class QuadQ(OffPolicyAlgorithm):
             ) from None
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "q_net", "q_net_target", "_loss_fn"]
+        # The batch norm stats are views of the policy's buffers, rebuilt by _setup_model.
+        return [*super()._excluded_save_params(), "q_net", "q_net_target", "_loss_fn", "batch_norm_stats",
+                "batch_norm_stats_target"]  # fmt: skip
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         state_dicts = ["policy", "policy.optimizer"]
