@@ -2,11 +2,13 @@
 QuadQ in the RL Zoo: the algorithm, its Optuna sampler and converter, and the zoo's training entry point.
 
 ``rl_zoo3.train.train()`` is used as it is; this module registers ``quadq`` in ``rl_zoo3``'s tables, points
-``--conf-file`` at ``zoo_configs/<algo>.yml`` when none is given, defaults to one torch thread per process, and plugs
-in an ``ExperimentManager`` subclass that
+``--conf-file`` at ``zoo_configs/<algo>.yml`` when none is given, defaults to one torch thread per process and to a
+progress bar on a terminal, lists its own flags in ``--help`` after rl-zoo3's, and plugs in an ``ExperimentManager``
+subclass that
 
-- adds the checkpoint evaluation (``--n-checkpoints``, default 12 for our envs; ``--checkpoint-episodes``, default
-  100) and writes the paper's figures at the end of the run;
+- adds the checkpoint evaluation (``--n-checkpoints``, default 12; ``--checkpoint-episodes``, default 100) and writes
+  the paper's figures at the end of the run;
+- ends with one line saying what the run reached and where its files are;
 - resumes a killed run from its last checkpoint, replay buffer included, to the same total budget (``--resume``);
 - loads ``--trial-id 0`` (which the zoo skips) and rejects hyperparameters the algorithm does not take.
 """
@@ -22,12 +24,14 @@ import re
 import shutil
 import signal
 import sys
+import time
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
+import numpy as np
 import optuna
 import pandas as pd
 import rl_zoo3.train
@@ -35,13 +39,14 @@ from rl_zoo3.exp_manager import ExperimentManager
 from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER, HYPERPARAMS_SAMPLER
 from rl_zoo3.utils import ALGOS
 from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.monitor import load_results
 from stable_baselines3.common.utils import set_random_seed
 
 import sb3_quadq  # noqa: F401  (registers the environments)
 from sb3_quadq import plots
 from sb3_quadq.evaluation import CheckpointEvalCallback
 from sb3_quadq.quadq import QuadQ
-from sb3_quadq.run_folder import CHECKPOINT_DIR, METRICS_FILE, RunFolder, read_csv_rows
+from sb3_quadq.run_folder import CHECKPOINT_DIR, EVALUATIONS_FILE, METRICS_FILE, RunFolder, checkpoint_summary, read_csv_rows
 
 CONFIG_DIR_NAME = "zoo_configs"
 #: Set by :func:`sb3_quadq.experiments.processes.run_training`: the pid of the tool that waits for this training.
@@ -49,6 +54,7 @@ PARENT_PID_VARIABLE = "SB3_QUADQ_PARENT_PID"
 # Keys the zoo consumes after ``_preprocess_hyperparams`` (turned into ``action_noise``).
 LATE_ZOO_KEYS = {"noise_type", "noise_std"}
 NET_ARCHS = {"small": [64, 64], "medium": [256, 256], "big": [400, 300]}
+DEFAULT_CHECKPOINTS = 12
 
 
 def config_dir() -> Path:
@@ -117,10 +123,12 @@ def register() -> None:
 class TrainOptions:
     """The flags ``train.py`` adds to rl-zoo3's.
 
-    :param n_checkpoints: checkpoints evenly spaced over the run (``None``: 12 for our envs, none for others)
+    :param n_checkpoints: checkpoints evenly spaced over the run (``None``: the default, see
+        ``QuadQExperimentManager._choose_evaluation``)
     :param checkpoint_episodes: test episodes per checkpoint
     :param checkpoint_envs: test envs stepped side by side
     :param resume: run folder to resume from its last checkpoint
+    :param no_progress: no progress bar, even on a terminal
     :param eval_freq_given: whether ``--eval-freq`` was on the command line
     :param seed_given: whether ``--seed`` was on the command line (a resume without it takes the run's seed)
     """
@@ -129,12 +137,13 @@ class TrainOptions:
     checkpoint_episodes: int = 100
     checkpoint_envs: int = 10
     resume: str | None = None
+    no_progress: bool = False
     eval_freq_given: bool = False
     seed_given: bool = False
 
 
 def is_our_env(env_id: str) -> bool:
-    """Whether the env is one of sb3_quadq's (the checkpoint evaluation is on by default for those)."""
+    """Whether the env is one of sb3_quadq's (there the checkpoint evaluation is the paper's protocol)."""
     return str(gym.spec(env_id).entry_point).startswith("sb3_quadq")
 
 
@@ -241,15 +250,8 @@ class QuadQExperimentManager(ExperimentManager):
     def __init__(self, *args: Any, options: TrainOptions | None = None, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
         self.options = options or TrainOptions()
-        if self.options.n_checkpoints is None:
-            self.options.n_checkpoints = 12 if is_our_env(self.env_name.gym_id) else 0
-        if self.options.n_checkpoints > 0 and not self.optimize_hyperparameters:
-            if self.options.eval_freq_given and self.eval_freq > 0:
-                raise ValueError(
-                    "--eval-freq and the checkpoint evaluation both write evaluations.npz: "
-                    "pass --n-checkpoints 0 to use the RL Zoo's EvalCallback instead"
-                )
-            self.eval_freq = -1
+        self.learn_seconds = 0.0
+        self.figures: list[Path] = []
         self.resume_state: dict[str, Any] | None = None
         if self.options.resume is not None:
             self._prepare_resume(Path(self.options.resume))
@@ -328,14 +330,52 @@ class QuadQExperimentManager(ExperimentManager):
             )
 
     def _preprocess_hyperparams(self, hyperparams: dict[str, Any]):  # type: ignore[override]
-        hyperparams, *rest = super()._preprocess_hyperparams(hyperparams)
+        hyperparams, env_wrapper, callbacks, vec_env_wrapper = super()._preprocess_hyperparams(hyperparams)
         self._check_hyperparameter_names(hyperparams)
         if self.resume_state is not None:
             self.total_timesteps = self.resume_state["total_timesteps"]
             self.n_timesteps = self.total_timesteps - self.resume_state["timesteps"]
         else:
             self.total_timesteps = self.n_timesteps
-        return (hyperparams, *rest)
+        self._choose_evaluation(vec_env_wrapper is not None)
+        return hyperparams, env_wrapper, callbacks, vec_env_wrapper
+
+    def _choose_evaluation(self, has_vec_env_wrapper: bool) -> None:
+        """The checkpoint evaluation or the zoo's ``EvalCallback``, once the config (budget, wrappers) is known.
+
+        Without ``--n-checkpoints``: 12 checkpoints (fewer when the budget is smaller), except where the zoo's own
+        evaluation is asked for (``--eval-freq N`` on an env that is not ours, as in rl-zoo3) or the test envs could
+        not reproduce the training env (``frame_stack``, ``vec_env_wrapper``: they wrap the VecEnv, the test envs are
+        single gym envs). ``--eval-freq N`` on our envs is an error: there the checkpoints are the paper's protocol.
+        """
+        options = self.options
+        if self.optimize_hyperparameters:
+            options.n_checkpoints = 0 if options.n_checkpoints is None else options.n_checkpoints
+            return
+        unsupported = [name for name, used in (("frame_stack", self.frame_stack is not None),
+                                               ("vec_env_wrapper", has_vec_env_wrapper)) if used]  # fmt: skip
+        zoo_eval = options.eval_freq_given and self.eval_freq > 0
+        if options.n_checkpoints is None:
+            if unsupported:
+                print(f"No checkpoint evaluation: its test envs cannot reproduce the config's {' and '.join(unsupported)}")
+                options.n_checkpoints = 0
+            elif zoo_eval and not is_our_env(self.env_name.gym_id):
+                print(f"--eval-freq {self.eval_freq}: rl-zoo3's EvalCallback evaluates this run, not the checkpoint "
+                      "evaluation (pass --n-checkpoints N for that instead)")  # fmt: skip
+                options.n_checkpoints = 0
+            else:
+                # A budget too small for 12 evenly spaced checkpoints gets one per step rather than an error.
+                options.n_checkpoints = min(DEFAULT_CHECKPOINTS, self.total_timesteps // max(1, self.n_envs))
+        elif options.n_checkpoints > 0 and unsupported:
+            raise ValueError(f"--n-checkpoints: the checkpoint evaluation's test envs cannot reproduce the config's "
+                             f"{' and '.join(unsupported)}; pass --n-checkpoints 0 (rl-zoo3's EvalCallback)")  # fmt: skip
+        if options.n_checkpoints > 0:
+            if zoo_eval:
+                raise ValueError(
+                    "--eval-freq and the checkpoint evaluation both write evaluations.npz: "
+                    "pass --n-checkpoints 0 to use the RL Zoo's EvalCallback instead"
+                )
+            self.eval_freq = -1
 
     def create_callbacks(self) -> None:
         super().create_callbacks()
@@ -369,13 +409,57 @@ class QuadQExperimentManager(ExperimentManager):
         return model
 
     def learn(self, model) -> None:  # type: ignore[override]
+        start = time.perf_counter()
         if self.resume_state is None:
             super().learn(model)
         else:
             self._learn_resumed(model)
+        self.learn_seconds = time.perf_counter() - start
         if self.options.n_checkpoints and not self.optimize_hyperparameters:
-            for path in plots.write_figures(self.save_path, self.env_name.gym_id):
-                print(f"Figure: {path}")
+            self.figures = plots.write_figures(self.save_path, self.env_name.gym_id)
+
+    def save_trained_model(self, model: BaseAlgorithm) -> None:
+        super().save_trained_model(model)
+        print(self.summary(model))
+
+    def summary(self, model: BaseAlgorithm) -> str:
+        """The run's last line: the steps reached, its last test result, its folder and figures."""
+        total = self.total_timesteps
+        steps = f"{model.num_timesteps} steps" if model.num_timesteps >= total else f"{model.num_timesteps} of {total} steps"
+        if self.resume_state is not None:
+            steps += f" (resumed at {self.resume_state['timesteps']})"
+        head = "Done" if model.num_timesteps >= total else "Stopped"
+        figures = f" (figures {', '.join(path.name for path in self.figures)})" if self.figures else ""
+        return f"{head}: {steps} in {self.learn_seconds:.0f} s; {self._last_test()}; run folder {self.save_path}{figures}"
+
+    def _last_test(self) -> str:
+        run = RunFolder(self.save_path)
+        state = run.state
+        if state is not None:
+            episodes = run.checkpoints()[int(state["completed"])]
+            returns, result = episodes["return"].astype(float), checkpoint_summary(episodes)
+            text = (f"last checkpoint ({state['completed']}/{state['n_checkpoints']}, {state['timesteps']} steps): mean "
+                    f"test return {returns.mean():.1f} ± {returns.std(ddof=0):.1f} over {len(returns)} episodes")  # fmt: skip
+            if not np.isnan(result["success_rate"]):  # envs without is_success (Pendulum) have none
+                text += f", success {result['success_rate']:.0%}, collisions {result['collision_rate']:.0%}"
+            return text
+        evaluations = Path(self.save_path) / EVALUATIONS_FILE
+        if evaluations.is_file():  # rl-zoo3's EvalCallback
+            with np.load(evaluations) as data:
+                if len(data["timesteps"]):
+                    returns = data["results"][-1]
+                    return (f"last evaluation (rl-zoo3's EvalCallback, {int(data['timesteps'][-1])} steps): mean return "
+                            f"{returns.mean():.1f} ± {returns.std():.1f} over {len(returns)} episodes")  # fmt: skip
+        try:
+            monitor = load_results(self.save_path)
+        except Exception:  # no monitor file
+            monitor = pd.DataFrame()
+        text = "no test evaluation (--n-checkpoints N or --eval-freq N gives one)"
+        if len(monitor):
+            last = monitor["r"].tail(100)
+            episodes = f"{len(last)} training episode{'s' if len(last) > 1 else ''}"
+            text += f"; mean return of the last {episodes} (exploring): {last.mean():.1f} ± {last.std(ddof=0):.1f}"
+        return text
 
     def _learn_resumed(self, model: BaseAlgorithm) -> None:
         # The zoo's own learn(), handed a model whose learn() goes on counting steps.
@@ -407,11 +491,17 @@ def _option_given(argv: list[str], *names: str) -> bool:
     return any(arg == name or arg.startswith(name + "=") for arg in argv for name in names)
 
 
-def prepare_argv(argv: list[str]) -> list[str]:
-    """Add our defaults to a ``train.py`` command line: the committed config of the algorithm and one torch thread."""
+def prepare_argv(argv: list[str], progress_bar: bool = False) -> list[str]:
+    """Add our defaults to a ``train.py`` command line: the committed config of the algorithm and one torch thread.
+
+    :param argv: the command line without our own flags
+    :param progress_bar: add rl-zoo3's ``--progress`` (``main``: when stdout is a terminal and no ``--no-progress``)
+    """
     argv = list(argv)
     if not _option_given(argv, "--num-threads"):
         argv += ["--num-threads", "1"]
+    if progress_bar and not _option_given(argv, "-P", "--progress"):
+        argv += ["--progress"]
     if not _option_given(argv, "-conf", "--conf-file"):
         algo = "ppo"  # the zoo's default
         for i, arg in enumerate(argv):
@@ -425,15 +515,34 @@ def prepare_argv(argv: list[str]) -> list[str]:
     return argv
 
 
+def train_options_parser() -> argparse.ArgumentParser:
+    """The parser of the flags ``train.py`` adds to rl-zoo3's (``--help`` prints them after rl-zoo3's)."""
+    parser = argparse.ArgumentParser(add_help=False, usage=argparse.SUPPRESS)
+    group = parser.add_argument_group("sb3-quadq options", "train.py takes these besides rl-zoo3's options above")
+    group.add_argument("--n-checkpoints", type=int, default=None, metavar="N",
+                       help=f"checkpoints evenly spaced over the run, each tested on fixed scenarios (default "
+                            f"{DEFAULT_CHECKPOINTS}, fewer for a smaller budget; 0: off, rl-zoo3's --eval-freq "
+                            "evaluation instead; off by default where --eval-freq N is given for an env that is not "
+                            "sb3-quadq's, or the config has frame_stack / vec_env_wrapper)")  # fmt: skip
+    group.add_argument("--checkpoint-episodes", type=int, default=100, metavar="N",
+                       help="test episodes per checkpoint (default 100)")
+    group.add_argument("--checkpoint-envs", type=int, default=10, metavar="N",
+                       help="test envs stepped side by side (default 10)")
+    group.add_argument("--resume", type=str, default=None, metavar="RUN_DIR",
+                       help="resume the run in RUN_DIR from its last checkpoint (repeat the run's command and add this)")
+    group.add_argument("--no-progress", action="store_true",
+                       help="no progress bar (default: one when stdout is a terminal; -P/--progress: always)")
+    return parser
+
+
+def _help_requested(argv: list[str]) -> bool:
+    # rl-zoo3's parser also takes an unambiguous prefix of --help (--he, --hel).
+    return any(arg == "-h" or (len(arg) > 3 and "--help".startswith(arg)) for arg in argv)
+
+
 def parse_train_options(argv: list[str]) -> tuple[TrainOptions, list[str]]:
     """Take our flags off a ``train.py`` command line; the rest goes to rl-zoo3."""
-    parser = argparse.ArgumentParser(add_help=False)
-    parser.add_argument("--n-checkpoints", type=int, default=None,
-                        help="checkpoints evenly spaced over the run, each tested (default 12 for our envs, 0 = off)")
-    parser.add_argument("--checkpoint-episodes", type=int, default=100, help="test episodes per checkpoint")
-    parser.add_argument("--checkpoint-envs", type=int, default=10, help="test envs stepped side by side")
-    parser.add_argument("--resume", type=str, default=None, help="run folder to resume from its last checkpoint")
-    ours, rest = parser.parse_known_args(argv)
+    ours, rest = train_options_parser().parse_known_args(argv)
     bounds = (("--n-checkpoints", ours.n_checkpoints, 0), ("--checkpoint-episodes", ours.checkpoint_episodes, 1),
               ("--checkpoint-envs", ours.checkpoint_envs, 1))  # fmt: skip
     for flag, value, low in bounds:
@@ -447,7 +556,7 @@ def parse_train_options(argv: list[str]) -> tuple[TrainOptions, list[str]]:
     if ours.resume is not None and not Path(ours.resume).is_dir():
         raise SystemExit(f"train.py: error: --resume {ours.resume!r} is not a folder")
     options = TrainOptions(ours.n_checkpoints, ours.checkpoint_episodes, ours.checkpoint_envs, ours.resume,
-                           eval_freq_given=_option_given(rest, "--eval-freq"),
+                           no_progress=ours.no_progress, eval_freq_given=_option_given(rest, "--eval-freq"),
                            seed_given=_option_given(rest, "--seed"))  # fmt: skip
     return options, rest
 
@@ -467,13 +576,20 @@ def main(argv: list[str] | None = None) -> None:
     """``train.py``: the RL Zoo's ``train()`` with QuadQ and our envs registered."""
     die_with_parent()
     register()
-    options, argv = parse_train_options(sys.argv[1:] if argv is None else argv)
-    argv = prepare_argv(argv)
+    argv = sys.argv[1:] if argv is None else argv
+    help_requested = _help_requested(argv)
+    options, argv = parse_train_options(argv)
+    argv = prepare_argv(argv, progress_bar=not options.no_progress and sys.stdout.isatty())
     # The zoo's train() builds its manager by this name.
     rl_zoo3.train.ExperimentManager = functools.partial(QuadQExperimentManager, options=options)
     old_argv, sys.argv = sys.argv, [sys.argv[0], *argv]
     try:
         rl_zoo3.train.train()
+    except SystemExit as stop:
+        # rl-zoo3's parser printed its help and exits: our flags (parsed before it) follow.
+        if help_requested and not stop.code:
+            print("\n" + train_options_parser().format_help(), end="")
+        raise
     finally:
         sys.argv = old_argv
 

@@ -1,5 +1,8 @@
 """train.py on the RL Zoo: quadq registered, committed configs, -optimize with the QuadQ sampler, --trial-id 0."""
 
+import os
+import pty
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -8,6 +11,7 @@ from unittest import mock
 import optuna
 import pytest
 import yaml
+from huggingface_sb3 import EnvironmentName
 
 from sb3_quadq import zoo
 
@@ -89,11 +93,16 @@ def test_resume_with_nothing_left_to_train():
 @pytest.mark.slow
 @pytest.mark.parametrize("algo", ["quadq", "td3", "ddpg", "sac"])
 def test_train_pendulum_each_algo(tmp_path, algo):
+    # --n-checkpoints 0: the zoo's own behaviour, which this test was written for (checkpoints: see below).
     result = train("--algo", algo, "--env", "Pendulum-v1", "-n", "300", "-f", str(tmp_path), "--eval-freq", "-1",
-                   "--seed", "1", "-params", "learning_starts:100", cwd=tmp_path)  # fmt: skip
+                   "--seed", "1", "-params", "learning_starts:100", "--n-checkpoints", "0", cwd=tmp_path)  # fmt: skip
     assert result.returncode == 0, result.stderr[-3000:]
     folder = run_dir(tmp_path, algo, "Pendulum-v1")
     assert (folder / "Pendulum-v1.zip").is_file()
+    assert not (folder / "checkpoints").exists() and not (folder / "fig4_training.png").exists()
+    last = result.stdout.strip().splitlines()[-1]
+    assert last.startswith("Done: 300 steps in ") and "no test evaluation" in last, last
+    assert "mean return of the last 1 training episode (exploring): " in last, last  # one 200-step episode in 300 steps
     config = yaml.load((folder / "Pendulum-v1" / "config.yml").read_text(), Loader=yaml.UnsafeLoader)
     assert dict(config)["learning_starts"] == 100
 
@@ -127,10 +136,143 @@ def test_optimize_then_load_trial_zero(tmp_path):
     expected = zoo.convert_quadq_params(trial0.params)
 
     result = train("--algo", "quadq", "--env", "Pendulum-v1", "-n", "200", "--eval-freq", "-1", "--storage", storage,
-                   "--study-name", "s", "--trial-id", "0", "-f", str(tmp_path / "run"), cwd=tmp_path)  # fmt: skip
+                   "--study-name", "s", "--trial-id", "0", "-f", str(tmp_path / "run"), "--n-checkpoints", "0",
+                   cwd=tmp_path)  # fmt: skip
     assert result.returncode == 0, result.stderr[-3000:]
     assert "Loading trial 0" in result.stdout
     config = dict(yaml.load((run_dir(tmp_path / "run", "quadq", "Pendulum-v1") / "Pendulum-v1" / "config.yml").read_text(),
                             Loader=yaml.UnsafeLoader))  # fmt: skip
     assert config["learning_rate"] == pytest.approx(expected["learning_rate"])
     assert config["pretrain_steps"] == expected["pretrain_steps"]
+
+
+def test_prepare_argv_progress_bar():
+    assert "--progress" in zoo.prepare_argv(["--algo", "quadq"], progress_bar=True)
+    assert zoo.prepare_argv(["-P"], progress_bar=True).count("--progress") == 0  # the user's -P stays the only one
+    assert "--progress" not in zoo.prepare_argv(["--algo", "quadq"])
+
+
+def test_our_flags_parsed_and_in_the_help():
+    options, rest = zoo.parse_train_options(["--algo", "quadq", "--no-progress", "--n-checkpoints", "3"])
+    assert options.no_progress and options.n_checkpoints == 3 and rest == ["--algo", "quadq"]
+    assert not zoo.parse_train_options([])[0].no_progress
+    text = zoo.train_options_parser().format_help()
+    for flag in ("--n-checkpoints", "--checkpoint-episodes", "--checkpoint-envs", "--resume", "--no-progress"):
+        assert flag in text
+    assert zoo._help_requested(["--algo", "x", "-h"]) and zoo._help_requested(["--hel"])
+    assert not zoo._help_requested(["--h"]) and not zoo._help_requested(["--hyperparams"])  # --h is ambiguous there
+
+
+def evaluation_manager(env_id: str, n_checkpoints=None, eval_freq=25_000, eval_freq_given=False, total=20_000,
+                       frame_stack=None) -> zoo.QuadQExperimentManager:  # fmt: skip
+    # Only what _choose_evaluation reads.
+    manager = zoo.QuadQExperimentManager.__new__(zoo.QuadQExperimentManager)
+    manager.env_name, manager.optimize_hyperparameters, manager.frame_stack = EnvironmentName(env_id), False, frame_stack
+    manager.eval_freq, manager.total_timesteps, manager.n_envs = eval_freq, total, 1
+    manager.options = zoo.TrainOptions(n_checkpoints=n_checkpoints, eval_freq_given=eval_freq_given)
+    return manager
+
+
+@pytest.mark.parametrize("env_id", ["Pendulum-v1", "RampMerge-v1"])
+def test_checkpoints_on_by_default_for_every_env(env_id):
+    manager = evaluation_manager(env_id)
+    manager._choose_evaluation(False)
+    assert manager.options.n_checkpoints == 12 and manager.eval_freq == -1  # the zoo's EvalCallback off
+    manager = evaluation_manager(env_id, total=5)
+    manager._choose_evaluation(False)
+    assert manager.options.n_checkpoints == 5  # a budget too small for 12: one per step, not an error
+    manager = evaluation_manager(env_id, n_checkpoints=0)
+    manager._choose_evaluation(False)
+    assert manager.options.n_checkpoints == 0 and manager.eval_freq == 25_000  # the zoo's own behaviour
+
+
+def test_zoo_eval_freq_wins_on_other_envs_only(capsys):
+    manager = evaluation_manager("Pendulum-v1", eval_freq=5000, eval_freq_given=True)
+    manager._choose_evaluation(False)
+    assert manager.options.n_checkpoints == 0 and manager.eval_freq == 5000
+    assert "rl-zoo3's EvalCallback evaluates this run" in capsys.readouterr().out
+    with pytest.raises(ValueError, match="pass --n-checkpoints 0"):
+        evaluation_manager("RampMerge-v1", eval_freq=5000, eval_freq_given=True)._choose_evaluation(False)
+    with pytest.raises(ValueError, match="pass --n-checkpoints 0"):
+        evaluation_manager("Pendulum-v1", n_checkpoints=4, eval_freq=5000, eval_freq_given=True)._choose_evaluation(False)
+
+
+def test_no_checkpoints_where_the_test_envs_cannot_match_the_training_env(capsys):
+    manager = evaluation_manager("Pendulum-v1", frame_stack=4)
+    manager._choose_evaluation(False)
+    assert manager.options.n_checkpoints == 0 and manager.eval_freq == 25_000
+    assert "frame_stack" in capsys.readouterr().out
+    manager = evaluation_manager("Pendulum-v1")
+    manager._choose_evaluation(True)
+    assert manager.options.n_checkpoints == 0
+    with pytest.raises(ValueError, match="cannot reproduce the config's vec_env_wrapper"):
+        evaluation_manager("Pendulum-v1", n_checkpoints=3)._choose_evaluation(True)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("command", [[str(ROOT / "train.py")], ["-c", "from sb3_quadq.cli import main; main()", "train"]],
+                         ids=["train.py", "sb3-quadq train"])  # fmt: skip
+def test_help_lists_our_flags_and_the_zoos(tmp_path, command):
+    result = subprocess.run([sys.executable, *command, "--help"], cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert result.returncode == 0, result.stderr[-3000:]
+    for flag in ("--algo", "--eval-freq", "--n-checkpoints", "--checkpoint-episodes", "--checkpoint-envs", "--resume",
+                 "--no-progress"):  # fmt: skip
+        assert flag in result.stdout, flag
+    assert "test episodes per checkpoint" in result.stdout  # with their help texts
+    assert result.stdout.index("--algo") < result.stdout.index("sb3-quadq options")  # rl-zoo3's first, then ours
+
+
+def run_in_terminal(args: list[str], cwd: Path) -> tuple[int, str]:
+    """Run a command with stdout and stderr on a pseudo-terminal, as a user's shell would; its exit code and output."""
+    primary, secondary = pty.openpty()
+    process = subprocess.Popen(args, cwd=cwd, stdin=subprocess.DEVNULL, stdout=secondary, stderr=secondary)
+    os.close(secondary)
+    chunks = []
+    while True:
+        try:
+            chunk = os.read(primary, 65536)
+        except OSError:  # EIO: the command closed the terminal
+            break
+        if not chunk:
+            break
+        chunks.append(chunk)
+    os.close(primary)
+    returncode = process.wait(timeout=600)
+    text = b"".join(chunks).decode(errors="replace").replace("\r\n", "\n")
+    return returncode, re.sub(r"\x1b\[[0-9;?]*[A-Za-z]", "", text)  # without the terminal's colour/cursor codes
+
+
+@pytest.mark.slow
+def test_setup_command_shows_progress_checkpoints_and_a_summary(tmp_path):
+    """The README's set-up command on another env than ours (shorter): progress bar, checkpoints, figures, last line."""
+    returncode, output = run_in_terminal(
+        [sys.executable, str(ROOT / "train.py"), "--algo", "quadq", "--env", "Pendulum-v1", "-n", "600", "-f",
+         str(tmp_path), "--seed", "0", "-params", "learning_starts:100", "--checkpoint-episodes", "2",
+         "--checkpoint-envs", "2"], cwd=tmp_path)  # fmt: skip
+    assert returncode == 0, output[-3000:]
+    assert "600/600" in output, output[-3000:]  # the progress bar (a terminal, no --no-progress)
+    folder = run_dir(tmp_path, "quadq", "Pendulum-v1")
+    last = output.strip().splitlines()[-1]
+    assert last.startswith("Done: 600 steps in "), last
+    assert "last checkpoint (12/12, 600 steps): mean test return " in last and " over 2 episodes" in last, last
+    assert "success" not in last  # Pendulum has no success or collision
+    assert f"run folder {folder} (figures fig4_training.png, fig5_checkpoints.png)" in last, last
+    assert len(list((folder / "checkpoints").glob("checkpoint_*_steps.zip"))) == 12
+    for figure in ("fig4_training.png", "fig5_checkpoints.png"):
+        assert (folder / figure).stat().st_size > 10_000, figure
+
+
+@pytest.mark.slow
+def test_eval_freq_on_another_env_is_the_zoos_evaluation(tmp_path):
+    result = train("--algo", "quadq", "--env", "Pendulum-v1", "-n", "300", "-f", str(tmp_path), "--seed", "0",
+                   "-params", "learning_starts:100", "--eval-freq", "100", "--eval-episodes", "2", cwd=tmp_path)  # fmt: skip
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "rl-zoo3's EvalCallback evaluates this run" in result.stdout
+    assert "600/600" not in result.stdout and "━" not in result.stdout  # not a terminal: no progress bar
+    folder = run_dir(tmp_path, "quadq", "Pendulum-v1")
+    assert not (folder / "checkpoints").exists() and not (folder / "fig4_training.png").exists()
+    assert (folder / "best_model.zip").is_file()
+    last = result.stdout.strip().splitlines()[-1]
+    assert last.startswith("Done: 300 steps in "), last
+    assert "last evaluation (rl-zoo3's EvalCallback, 300 steps): mean return " in last and " over 2 episodes" in last, last
+    assert last.endswith(f"run folder {folder}"), last
