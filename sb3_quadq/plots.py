@@ -8,10 +8,12 @@ The paper's figures for one training run: ``python -m sb3_quadq.plots LOGDIR [--
   distance; left changes blue, right changes red) or ramp-merge acceleration profiles (paper Fig. 6).
 
 ``LOGDIR`` is a run folder of ``train.py`` (holding ``checkpoint_metrics.csv`` and ``checkpoint_traces.csv``). The
-Fig. 6 drawing of each task is in :data:`FIG6`, keyed by the env class's ``TASK``.
+Fig. 6 drawing of each task is in :data:`FIG6`, keyed by the env class's ``TASK``. What a folder lacks (a run without
+the checkpoint evaluation has no training log, so no loss) is said in the empty panel and on stderr.
 """
 
 import argparse
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,25 +29,52 @@ import pandas as pd
 from gymnasium.envs.registration import load_env_creator
 from stable_baselines3.common.monitor import load_results
 
-from sb3_quadq.run_folder import RunFolder
+from sb3_quadq.run_folder import PROGRESS_GLOB, RunFolder
 
 DPI = 120
 LOSS_COLUMNS = ("train/loss", "train/critic_loss")
 
 
-def plot_training(log_dir: Path, ax_loss: plt.Axes, ax_reward: plt.Axes, label: str | None = None) -> None:
+def no_loss_reason(log_dir: Path) -> str:
+    """Why a run folder's training log has no loss to draw."""
+    if not any(Path(log_dir).glob(PROGRESS_GLOB)):
+        # The training log is the CSV output that the checkpoint evaluation adds to the model's logger.
+        return (f"no training log ({PROGRESS_GLOB}): it is written by the\ncheckpoint evaluation, which this run did "
+                "not have\n(train.py --n-checkpoints 0, or a run of rl-zoo3 itself);\nrun train.py with "
+                "--n-checkpoints N to get it")  # fmt: skip
+    return (f"no {' or '.join(LOSS_COLUMNS)} in {PROGRESS_GLOB}:\nno gradient step was logged (a run shorter than "
+            "learning_starts,\nor an algorithm that logs its loss under another name)")  # fmt: skip
+
+
+def _note(ax: plt.Axes, text: str) -> None:
+    ax.text(0.5, 0.5, text, transform=ax.transAxes, ha="center", va="center", fontsize="small", wrap=True)
+
+
+def plot_training(log_dir: Path, ax_loss: plt.Axes, ax_reward: plt.Axes, label: str | None = None) -> list[str]:
+    """Fig. 4's two panels; returns what could not be drawn, and why (also written in the empty panels)."""
+    notes = []
     progress = RunFolder(log_dir).training_log()
     # QuadQ logs its TD loss as train/loss, the actor-critic baselines as train/critic_loss.
-    column = next((c for c in LOSS_COLUMNS if c in progress), None)
+    column = next((c for c in LOSS_COLUMNS if c in progress and progress[c].notna().any()), None)
     if column is not None:
-        rows = progress.dropna(subset=[column])
+        # The checkpoint rows (logger.dump at a checkpoint) repeat the loss without time/total_timesteps.
+        rows = progress.dropna(subset=[column, "time/total_timesteps"])
         ax_loss.plot(rows["time/total_timesteps"], rows[column], label=label)
-    ax_loss.set(title="Training loss (Fig. 4)", xlabel="training steps", ylabel="TD loss (Q / critic)", yscale="log")
+        ax_loss.set(yscale="log")
+    else:
+        why = no_loss_reason(log_dir)
+        notes.append(f"Training loss: {why}")
+        _note(ax_loss, why)
+    ax_loss.set(title="Training loss (Fig. 4)", xlabel="training steps", ylabel="TD loss (Q / critic)")
     try:
         monitor = load_results(str(log_dir))
     except Exception:  # no monitor file: nothing to draw
         monitor = pd.DataFrame()
-    if not monitor.empty:
+    if monitor.empty:
+        why = "no training episode in *.monitor.csv"
+        notes.append(f"Training episode reward: {why}")
+        _note(ax_reward, why)
+    else:
         steps = monitor["l"].cumsum()
         whole = monitor["cut"].fillna(0) != 1 if "cut" in monitor else np.ones(len(monitor), dtype=bool)
         steps, rewards = steps[whole], monitor["r"][whole]  # episodes a resume cut short count steps, not rewards
@@ -54,6 +83,7 @@ def plot_training(log_dir: Path, ax_loss: plt.Axes, ax_reward: plt.Axes, label: 
         ax_reward.plot(steps, rewards.rolling(window, min_periods=1).mean(), label=label or f"mean of {window}")
         ax_reward.legend()
     ax_reward.set(title="Training episode reward (Fig. 4)", xlabel="training steps", ylabel="episode reward")
+    return notes
 
 
 def plot_checkpoints(metrics: pd.DataFrame, ax_return: plt.Axes, ax_rates: plt.Axes) -> None:
@@ -69,6 +99,8 @@ def plot_checkpoints(metrics: pd.DataFrame, ax_return: plt.Axes, ax_rates: plt.A
         ax_rates.plot(mean.index, 100 * per_checkpoint["is_success"].mean(), "o-", color="tab:green", label="success")
         ax_rates.plot(mean.index, 100 * per_checkpoint["crashed"].mean(), "s-", color="tab:red", label="collision")
         ax_rates.legend()
+    else:
+        _note(ax_rates, "no success or collision to draw:\nthe env's info has no is_success / crashed")
     ax_rates.set(title="Success and collision rate per checkpoint", xlabel="training steps", ylabel="% of test episodes",
                  ylim=(-2, 102))  # fmt: skip
 
@@ -144,15 +176,20 @@ def plot_first_last(traces: pd.DataFrame, env_id: str | None, axes: np.ndarray) 
     return True
 
 
-def write_figures(log_dir: str | Path, env_id: str | None = None) -> list[Path]:
-    """Write the paper's figures for a run folder; returns the files written."""
+def write_figures(log_dir: str | Path, env_id: str | None = None, notes: list[str] | None = None) -> list[Path]:
+    """Write the paper's figures for a run folder; returns the files written.
+
+    :param notes: if given, gets what could not be drawn, and why (the empty panels say it too)
+    """
     log_dir = Path(log_dir)
     run = RunFolder(log_dir)
     env_id = env_id or run.args.get("env")
     written = []
 
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.2))
-    plot_training(log_dir, *axes)
+    training_notes = plot_training(log_dir, *axes)
+    if notes is not None:
+        notes += [f"fig4_training.png: {note}" for note in training_notes]
     fig.suptitle(f"{env_id or log_dir.name}: training")
     fig.tight_layout()
     written.append(_save(fig, log_dir / "fig4_training.png"))
@@ -164,6 +201,8 @@ def write_figures(log_dir: str | Path, env_id: str | None = None) -> list[Path]:
         fig.suptitle(f"{env_id or log_dir.name}: checkpoint tests")
         fig.tight_layout()
         written.append(_save(fig, log_dir / "fig5_checkpoints.png"))
+    elif notes is not None:
+        notes.append("fig5_checkpoints.png not written: no completed checkpoint (train.py --n-checkpoints N)")
 
     traces = run.traces()
     if not traces.empty:
@@ -190,8 +229,11 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     if not Path(args.log_dir).is_dir():
         parser.error(f"log_dir {args.log_dir!r} is not a folder")
-    for path in write_figures(args.log_dir, args.env):
+    notes: list[str] = []
+    for path in write_figures(args.log_dir, args.env, notes):
         print(path)
+    for note in notes:
+        print(note.replace("\n", " "), file=sys.stderr)
 
 
 if __name__ == "__main__":

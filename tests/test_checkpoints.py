@@ -9,15 +9,17 @@ import time
 from pathlib import Path
 
 import gymnasium as gym
+import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 import pytest
+from stable_baselines3.common.monitor import Monitor
 
-from sb3_quadq import QuadQ
+from sb3_quadq import QuadQ, plots
 from sb3_quadq.envs import METRIC_KEYS
 from sb3_quadq.envs.reference_policies import ReferencePolicy
 from sb3_quadq.evaluation import CheckpointEvalCallback, checkpoint_schedule, run_test_episodes
-from sb3_quadq.plots import write_figures
+from sb3_quadq.plots import plot_training, write_figures
 from sb3_quadq.run_folder import read_state
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -194,6 +196,51 @@ def test_plots_command_for_pendulum(tmp_path):
     result = subprocess.run([sys.executable, "-m", "sb3_quadq.plots", str(tmp_path / "missing")], capture_output=True,
                             text=True, env={**os.environ, "MPLBACKEND": "Agg"})  # fmt: skip
     assert result.returncode == 2 and "is not a folder" in result.stderr
+
+
+def test_fig4_says_why_it_has_no_training_loss(tmp_path, capsys):
+    """A run folder without the checkpoint evaluation's training log: the empty panel and the plots command say why."""
+    env = Monitor(gym.make("Pendulum-v1"), str(tmp_path / "0"))  # training episodes, as the zoo's runs write them
+    env.reset(seed=0)
+    for _ in range(400):
+        *_, terminated, truncated, _ = env.step(env.action_space.sample())
+        if terminated or truncated:
+            env.reset()
+    env.close()
+    notes = []
+    assert {p.name for p in write_figures(tmp_path, "Pendulum-v1", notes)} == {"fig4_training.png"}
+    assert any("no training log (progress_from_*.csv): it is written by the\ncheckpoint evaluation" in n for n in notes)
+    assert any(n.startswith("fig5_checkpoints.png not written: no completed checkpoint") for n in notes)
+    fig, axes = plt.subplots(1, 2)
+    assert len(plot_training(tmp_path, *axes)) == 1
+    assert "--n-checkpoints N" in axes[0].texts[0].get_text() and not axes[1].texts  # the rewards are drawn
+    plt.close(fig)
+    # A training log without a loss (no gradient step yet).
+    pd.DataFrame({"time/total_timesteps": [100], "time/fps": [50]}).to_csv(tmp_path / "progress_from_0.csv", index=False)
+    fig, axes = plt.subplots(1, 2)
+    assert plot_training(tmp_path, *axes)[0].startswith("Training loss: no train/loss or train/critic_loss in progress_")
+    plt.close(fig)
+    plots.main([str(tmp_path)])
+    captured = capsys.readouterr()
+    assert str(tmp_path / "fig4_training.png") in captured.out
+    assert "fig4_training.png: Training loss: no train/loss or train/critic_loss" in captured.err
+    # A checkpoint's logger.dump repeats the loss without time/total_timesteps: one unbroken line, not segments.
+    pd.DataFrame({"time/total_timesteps": [100, np.nan, 200], "train/loss": [1.0, 0.5, 0.25]}).to_csv(
+        tmp_path / "progress_from_0.csv", index=False
+    )
+    fig, axes = plt.subplots(1, 2)
+    assert plot_training(tmp_path, *axes) == []
+    assert list(axes[0].lines[0].get_xdata()) == [100, 200]
+    plt.close(fig)
+
+
+def test_fig5_says_when_the_env_has_no_success():
+    metrics = pd.DataFrame({"timesteps": [100, 100, 200, 200], "return": [-3.0, -1.0, -2.0, 0.0],
+                            "is_success": np.nan, "crashed": np.nan})  # fmt: skip
+    fig, axes = plt.subplots(1, 2)
+    plots.plot_checkpoints(metrics, *axes)
+    assert not axes[1].lines and "no is_success / crashed" in axes[1].texts[0].get_text()
+    plt.close(fig)
 
 
 @pytest.mark.slow
