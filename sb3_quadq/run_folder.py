@@ -178,17 +178,20 @@ class RunFolder:
         rows = pd.read_csv(path)
         return rows[rows["checkpoint"] <= state["completed"]] if len(rows) else rows
 
-    def incomplete(self) -> str:
-        """What is missing or not finite in the test results (``""``: every scenario at every completed checkpoint)."""
+    def incomplete(self, checkpoints: dict[int, pd.DataFrame] | None = None) -> str:
+        """What is missing or not finite in the test results (``""``: every scenario at every completed checkpoint).
+
+        :param checkpoints: :meth:`checkpoints`, when the caller has read them already
+        """
         state = self.state
         if state is None:
             return "no completed checkpoint"
-        metrics = self.episodes()
-        n_episodes = state.get("n_eval_episodes", metrics["episode"].max() + 1 if len(metrics) else 0)  # older states
-        expected = set(range(int(n_episodes)))
+        checkpoints = self.checkpoints() if checkpoints is None else checkpoints
+        seen = [int(rows["episode"].max()) + 1 for rows in checkpoints.values()]
+        expected = set(range(int(state.get("n_eval_episodes", max(seen, default=0)))))  # older states lack the count
         for checkpoint in range(1, int(state["completed"]) + 1):
-            episodes = metrics[metrics["checkpoint"] == checkpoint] if len(metrics) else metrics
-            found = set(episodes["episode"].astype(int)) if len(episodes) else set()
+            episodes = checkpoints.get(checkpoint)
+            found = set(episodes["episode"].astype(int)) if episodes is not None else set()
             if found != expected:
                 return (f"{METRICS_FILE} has {len(found & expected)} of the {len(expected)} test episodes of checkpoint "
                         f"{checkpoint}")  # fmt: skip

@@ -96,7 +96,7 @@ def collect(out: Path) -> tuple[pd.DataFrame, pd.DataFrame, dict[Run, pd.DataFra
         checkpoints = folder.checkpoints() if state is not None else {}
         if not checkpoints:
             continue
-        problem = folder.incomplete()
+        problem = folder.incomplete(checkpoints)
         if problem:  # scored on what is left it would move every statistic: excluded, and said so
             info["status"] = f"excluded: {problem}"
             continue
