@@ -8,6 +8,8 @@ compared on identical traffic (a paired comparison). Everything is written to th
 - ``checkpoints/checkpoint_KK_<steps>_steps.zip``: the model; ``checkpoints/replay_buffer.pkl`` (the latest) and
   ``checkpoints/state.json`` (what was completed, the total budget), so that a killed run resumes (``train.py
   --resume``);
+- ``rl_model_<steps>_steps.zip`` (each completed checkpoint) and ``best_model.zip`` (the completed checkpoint with the
+  best mean test return so far), the names the RL Zoo's ``enjoy`` / ``record_video`` load (:func:`link_zoo_models`);
 - ``evaluations.npz``: the RL Zoo's format (``timesteps``, ``results``, ``ep_lengths``, plus ``successes``), read by
   ``rl_zoo3``'s ``all_plots`` / ``plot_from_file``;
 - ``checkpoint_metrics.csv``: one row per checkpoint × episode: return, length, success, collision, termination
@@ -27,6 +29,7 @@ import csv
 import json
 import math
 import os
+import shutil
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -40,6 +43,7 @@ from stable_baselines3.common.logger import CSVOutputFormat
 
 from sb3_quadq.envs.metrics import METRIC_KEYS, TRACE_KEYS
 from sb3_quadq.run_folder import (
+    BEST_MODEL_FILE,
     CHECKPOINT_DIR,
     EVALUATIONS_FILE,
     METRICS_FILE,
@@ -47,8 +51,10 @@ from sb3_quadq.run_folder import (
     TIMING_FILE,
     TRACES_FILE,
     RunFolder,
+    checkpoint_model_name,
     commanded_success,
     read_csv_rows,
+    zoo_checkpoint_name,
 )
 
 EPISODE_COLUMNS = ("checkpoint", "timesteps", "episode", "seed", "return", "length", "is_success", "crashed",
@@ -150,6 +156,43 @@ def _write_csv_atomic(path: Path, columns: Sequence[str], rows: list[dict[str, A
     os.replace(tmp, path)
 
 
+def _link(source: Path, target: Path) -> None:
+    """``target`` becomes ``source``'s file: a hard link (no second copy on disk), a copy where links are not allowed;
+    put in place with ``os.replace``, so a reader never sees a half-written file."""
+    if target.exists() and os.path.samefile(source, target):
+        return
+    tmp = target.with_name(f".{target.name}.tmp")
+    tmp.unlink(missing_ok=True)
+    try:
+        os.link(source, tmp)
+    except OSError:  # a file system without hard links (FAT, some network mounts)
+        shutil.copyfile(source, tmp)
+    os.replace(tmp, target)
+
+
+def link_zoo_models(log_path: str | Path) -> None:
+    """
+    Give the completed checkpoints the RL Zoo's names in the run folder: ``rl_model_<steps>_steps.zip`` for each
+    (``enjoy --load-checkpoint <steps>`` / ``--load-last-checkpoint``) and ``best_model.zip`` for the one with the best
+    mean test return (``--load-best``).
+
+    Derived from ``checkpoints/state.json`` and ``checkpoint_metrics.csv`` alone, so it is idempotent: called after
+    each checkpoint's state is written and again on a resume, which also repairs a run killed between the two. Only
+    completed checkpoints are linked, so a checkpoint file that a resumed run saves again (same name, written in place)
+    never shares its file with a link.
+
+    :param log_path: the run folder
+    """
+    run = RunFolder(log_path)
+    checkpoints = run.checkpoints()
+    models = run.checkpoint_models()
+    for index, path in models.items():
+        _link(path, run.path / zoo_checkpoint_name(int(checkpoints[index]["timesteps"].iloc[0])))
+    best = run.best_checkpoint({index: checkpoints[index] for index in models})
+    if best is not None:
+        _link(models[best], run.path / BEST_MODEL_FILE)
+
+
 class CheckpointEvalCallback(BaseCallback):
     """
     Save ``n_checkpoints`` checkpoints evenly spaced over training and test each on the same fixed scenarios.
@@ -214,6 +257,7 @@ class CheckpointEvalCallback(BaseCallback):
         if state is not None:
             self._check_resumable(state)
             self.completed = state["completed"]
+            link_zoo_models(self.log_path)
         # Results of checkpoints after the last completed one (a run killed mid-checkpoint) are dropped.
         self.rows = [r for r in read_csv_rows(self.log_path / METRICS_FILE) if int(r["checkpoint"]) <= self.completed]
         self.trace_rows = [r for r in read_csv_rows(self.log_path / TRACES_FILE) if int(r["checkpoint"]) <= self.completed]
@@ -274,7 +318,7 @@ class CheckpointEvalCallback(BaseCallback):
         self.rows += [{**stamp, **row} for row in rows]
         self.trace_rows += [{**stamp, **row} for row in traces]
         # Model and buffer first, the state file last: a run killed in between resumes from the previous checkpoint.
-        self.model.save(self.checkpoint_dir / f"checkpoint_{index:02d}_{self.num_timesteps}_steps.zip")
+        self.model.save(self.checkpoint_dir / checkpoint_model_name(index, self.num_timesteps))
         vec_normalize = self.model.get_vec_normalize_env()
         if vec_normalize is not None:
             vec_normalize.save(str(self.checkpoint_dir / f"vecnormalize_{index:02d}.pkl"))
@@ -282,6 +326,7 @@ class CheckpointEvalCallback(BaseCallback):
             self.model.save_replay_buffer(self.checkpoint_dir / f"replay_buffer_{index:02d}.pkl")
         self._write_results()
         self._write_state(index)
+        link_zoo_models(self.log_path)  # after the state: only completed checkpoints get the zoo's names
         self.completed = index
         self._remove_old_buffers(index)
         self._log(index, rows)
@@ -310,7 +355,7 @@ class CheckpointEvalCallback(BaseCallback):
             "n_checkpoints": self.n_checkpoints,
             "n_eval_episodes": self.n_eval_episodes,
             "scenario_seed": self.seeds[0],
-            "model": f"checkpoint_{index:02d}_{self.num_timesteps}_steps.zip",
+            "model": checkpoint_model_name(index, self.num_timesteps),
             "replay_buffer": f"replay_buffer_{index:02d}.pkl" if self.save_replay_buffer else None,
             "vecnormalize": f"vecnormalize_{index:02d}.pkl" if self.model.get_vec_normalize_env() is not None else None,
             "wall_seconds": wall,

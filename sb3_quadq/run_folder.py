@@ -7,7 +7,10 @@ record of the command and the hyperparameters), ``*.monitor.csv`` (training epis
 :class:`sb3_quadq.evaluation.CheckpointEvalCallback` writes: ``checkpoints/state.json`` (written last at each
 checkpoint: what is complete), ``checkpoint_metrics.csv`` (one row per checkpoint × test episode),
 ``checkpoint_traces.csv`` (per-step traces), ``evaluations.npz``, ``timing.json`` and ``progress_from_<steps>.csv``
-(the training log, one file per attempt of a resumed run).
+(the training log, one file per attempt of a resumed run); ``checkpoints/checkpoint_KK_<steps>_steps.zip`` (the models),
+and, for the RL Zoo's loaders (``enjoy --load-checkpoint N / --load-last-checkpoint / --load-best``), each completed
+checkpoint again as ``rl_model_<steps>_steps.zip`` and the best one by mean test return as ``best_model.zip`` (hard links
+where the file system allows).
 """
 
 from __future__ import annotations
@@ -31,6 +34,19 @@ STATE_FILE = "state.json"
 CHECKPOINT_DIR = "checkpoints"
 REPLAY_BUFFER_FILE = "replay_buffer.pkl"
 PROGRESS_GLOB = "progress_from_*.csv"
+#: The RL Zoo's names (``rl_zoo3.utils.get_model_path``), in the run folder.
+BEST_MODEL_FILE = "best_model.zip"
+ZOO_CHECKPOINT_GLOB = "rl_model_*_steps.zip"
+
+
+def checkpoint_model_name(index: int, timesteps: int) -> str:
+    """The model file of checkpoint ``index`` (from 1) in ``checkpoints/``."""
+    return f"checkpoint_{index:02d}_{timesteps}_steps.zip"
+
+
+def zoo_checkpoint_name(timesteps: int) -> str:
+    """The name under which the RL Zoo's ``--load-checkpoint N`` looks for the model of step N, in the run folder."""
+    return f"rl_model_{timesteps}_steps.zip"
 
 
 def read_state(run_dir: str | Path) -> dict[str, Any] | None:
@@ -170,6 +186,26 @@ class RunFolder:
         """The test episodes of each completed checkpoint, by index (none before the first)."""
         episodes = self.episodes()
         return {int(k): rows for k, rows in episodes.groupby("checkpoint")} if len(episodes) else {}
+
+    def checkpoint_models(self) -> dict[int, Path]:
+        """The model file of each completed checkpoint, by index (a file that was deleted is left out)."""
+        models = {}
+        for index, rows in self.checkpoints().items():
+            path = self.path / CHECKPOINT_DIR / checkpoint_model_name(index, int(rows["timesteps"].iloc[0]))
+            if path.is_file():
+                models[index] = path
+        return models
+
+    def best_checkpoint(self, checkpoints: dict[int, pd.DataFrame] | None = None) -> int | None:
+        """The completed checkpoint with the highest mean test return, the earliest of equals (as the RL Zoo's
+        ``EvalCallback`` keeps its first best); ``None`` before the first checkpoint or if no return is finite.
+
+        :param checkpoints: :meth:`checkpoints`, when the caller has read them already
+        """
+        checkpoints = self.checkpoints() if checkpoints is None else checkpoints
+        means = {index: float(rows["return"].astype(float).mean()) for index, rows in checkpoints.items()}
+        means = {index: mean for index, mean in means.items() if math.isfinite(mean)}
+        return max(sorted(means), key=means.__getitem__) if means else None
 
     def _completed_rows(self, name: str) -> pd.DataFrame:
         path, state = self.path / name, self.state

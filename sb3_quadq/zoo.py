@@ -10,7 +10,10 @@ subclass that
   the paper's figures at the end of the run;
 - ends with one line saying what the run reached and where its files are;
 - resumes a killed run from its last checkpoint, replay buffer included, to the same total budget (``--resume``);
-- loads ``--trial-id 0`` (which the zoo skips) and rejects hyperparameters the algorithm does not take.
+- loads ``--trial-id 0`` (which the zoo skips) and rejects hyperparameters the algorithm does not take;
+- records, on our envs, ``is_success``, ``crashed``, ``termination_reason`` and the driving metrics of every training
+  episode in the monitor files (:data:`MONITOR_KEYS`; rl-zoo3's ``plot_train -y success`` reads ``is_success``),
+  unless the config's ``monitor_kwargs`` names its own ``info_keywords``.
 """
 
 import argparse
@@ -44,7 +47,8 @@ from stable_baselines3.common.utils import set_random_seed
 
 import sb3_quadq  # noqa: F401  (registers the environments)
 from sb3_quadq import plots
-from sb3_quadq.evaluation import CheckpointEvalCallback
+from sb3_quadq.envs.metrics import METRIC_KEYS
+from sb3_quadq.evaluation import CheckpointEvalCallback, link_zoo_models
 from sb3_quadq.quadq import QuadQ
 from sb3_quadq.run_folder import CHECKPOINT_DIR, EVALUATIONS_FILE, METRICS_FILE, RunFolder, checkpoint_summary, read_csv_rows
 
@@ -55,6 +59,8 @@ PARENT_PID_VARIABLE = "SB3_QUADQ_PARENT_PID"
 LATE_ZOO_KEYS = {"noise_type", "noise_std"}
 NET_ARCHS = {"small": [64, 64], "medium": [256, 256], "big": [400, 300]}
 DEFAULT_CHECKPOINTS = 12
+#: The end-of-episode ``info`` keys of our envs that the training monitor files record (``Monitor(info_keywords=...)``).
+MONITOR_KEYS = ("is_success", "crashed", "commanded", "termination_reason", *METRIC_KEYS)
 
 
 def config_dir() -> Path:
@@ -183,7 +189,11 @@ def archive_monitor_files(run_dir: Path, state: dict[str, Any]) -> None:
         cut = in_progress[rank] if rank < len(in_progress) else None
         if cut and cut["l"] > 0 and int(rows["l"].sum()) + cut["l"] == steps:
             t = cut["time"] - json.loads(header.lstrip("#"))["t_start"]
-            rows = pd.concat([rows, pd.DataFrame([{"r": cut["r"], "l": cut["l"], "t": t, "cut": 1}])], ignore_index=True)
+            cut_row = {"r": cut["r"], "l": cut["l"], "t": t, "cut": 1}
+            # In the steps it ran the cut episode neither succeeded nor crashed (either would have ended it); left
+            # empty, is_success would make a gap in every rolling mean of rl-zoo3's plot_train -y success.
+            cut_row.update({key: False for key in ("is_success", "crashed") if key in rows})
+            rows = pd.concat([rows, pd.DataFrame([cut_row])], ignore_index=True)
         target = run_dir / f"{rank}.from_{start}_until_{timesteps}.monitor.csv"
         tmp = target.with_suffix(".tmp")
         with open(tmp, "w") as file:
@@ -278,6 +288,7 @@ class QuadQExperimentManager(ExperimentManager):
             target.parent.mkdir(exist_ok=True)
             shutil.copyfile(run_dir / CHECKPOINT_DIR / state["vecnormalize"], target)
         archive_monitor_files(run_dir, state)
+        link_zoo_models(run_dir)  # a run killed between a checkpoint's state and its zoo names gets them here
         print(f"Resuming {run_dir} from checkpoint {state['completed']} ({state['timesteps']} of "
               f"{state['total_timesteps']} steps)")  # fmt: skip
 
@@ -332,6 +343,9 @@ class QuadQExperimentManager(ExperimentManager):
     def _preprocess_hyperparams(self, hyperparams: dict[str, Any]):  # type: ignore[override]
         hyperparams, env_wrapper, callbacks, vec_env_wrapper = super()._preprocess_hyperparams(hyperparams)
         self._check_hyperparameter_names(hyperparams)
+        if is_our_env(self.env_name.gym_id) and "info_keywords" not in self.monitor_kwargs:
+            # rl-zoo3 records is_success only for robotics envs and parking-v0; every episode of ours ends with it.
+            self.monitor_kwargs = {**self.monitor_kwargs, "info_keywords": MONITOR_KEYS}
         if self.resume_state is not None:
             self.total_timesteps = self.resume_state["total_timesteps"]
             self.n_timesteps = self.total_timesteps - self.resume_state["timesteps"]
