@@ -44,6 +44,11 @@ def checkpoint_model_name(index: int, timesteps: int) -> str:
     return f"checkpoint_{index:02d}_{timesteps}_steps.zip"
 
 
+def final_model_name(env_id: str) -> str:
+    """The RL Zoo's name of the model saved at the end of training, in the run folder."""
+    return f"{env_id}.zip"
+
+
 def zoo_checkpoint_name(timesteps: int) -> str:
     """The name under which the RL Zoo's ``--load-checkpoint N`` looks for the model of step N, in the run folder."""
     return f"rl_model_{timesteps}_steps.zip"
@@ -195,6 +200,10 @@ class RunFolder:
             if path.is_file():
                 models[index] = path
         return models
+
+    def zoo_checkpoint_steps(self) -> list[int]:
+        """The steps N of the ``rl_model_<N>_steps.zip`` files (the RL Zoo's ``--load-checkpoint N``), in order."""
+        return sorted(int(path.name.split("_")[-2]) for path in self.path.glob(ZOO_CHECKPOINT_GLOB))
 
     def best_checkpoint(self, checkpoints: dict[int, pd.DataFrame] | None = None) -> int | None:
         """The completed checkpoint with the highest mean test return, the earliest of equals (as the RL Zoo's

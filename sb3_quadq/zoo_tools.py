@@ -18,6 +18,7 @@ here fills the table (:func:`sb3_quadq.zoo.register`), imports our envs and runs
 
 import argparse
 import contextlib
+import functools
 import importlib
 import os
 import runpy
@@ -27,6 +28,7 @@ import sys
 import tempfile
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from typing import Any
 from unittest import mock
 
 
@@ -75,6 +77,41 @@ def _argv(argv: list[str]) -> Iterator[None]:
         sys.argv = old
 
 
+def what_a_log_folder_holds(folder: str, algo: str, env_id: str) -> str:
+    """What the zoo's loaders can load from the latest run of ``algo`` on ``env_id`` under ``folder``, for an error."""
+    from sb3_quadq.run_folder import BEST_MODEL_FILE, RunFolder, final_model_name
+
+    runs = [run for run in RunFolder.find(folder, algo=algo, env=env_id) if run.path.name.rsplit("_", 1)[-1].isdigit()]
+    if not runs:
+        return (f"; there is no run folder {os.path.join(folder, algo, env_id)}_N: pass -f with train.py's log folder "
+                f"(train.py -f, default logs), or train one (sb3-quadq train --algo {algo} --env {env_id})")  # fmt: skip
+    run = max(runs, key=lambda run: int(run.path.name.rsplit("_", 1)[-1]))  # the zoo's latest: the highest N
+    found = []
+    if (run.path / final_model_name(env_id)).is_file():
+        found.append(f"the final model {final_model_name(env_id)} (no --load-* flag)")
+    if (run.path / BEST_MODEL_FILE).is_file():
+        found.append(f"{BEST_MODEL_FILE} (--load-best)")
+    steps = run.zoo_checkpoint_steps()
+    if steps:
+        found.append(f"checkpoints at steps {', '.join(map(str, steps))} (--load-checkpoint STEPS, --load-last-checkpoint)")
+    return f"; {run.path} has: {', '.join(found) if found else 'no model yet'}"
+
+
+def _explain_missing_model(get_model_path: Callable) -> Callable:
+    """rl-zoo3's ``get_model_path``, whose "not found" errors also say what the folder does hold."""
+
+    @functools.wraps(get_model_path)
+    def explained(exp_id: int, folder: str, algo: str, env_name: Any, *args: Any, **kwargs: Any) -> tuple[str, str, str]:
+        try:
+            return get_model_path(exp_id, folder, algo, env_name, *args, **kwargs)
+        except (AssertionError, ValueError) as error:
+            if "rl-trained-agents" in folder:  # enjoy then downloads the agent from the Hugging Face hub, as rl-zoo3 does
+                raise
+            raise SystemExit(f"{sys.argv[0]}: error: {error}{what_a_log_folder_holds(folder, algo, str(env_name))}") from error
+
+    return explained
+
+
 def run_zoo_tool(name: str, argv: list[str]) -> None:
     """Run rl-zoo3's tool ``name`` of :data:`ZOO_TOOLS` with the command line ``argv``, QuadQ and our envs registered.
 
@@ -85,7 +122,12 @@ def run_zoo_tool(name: str, argv: list[str]) -> None:
         raise ValueError(f"name: unknown RL Zoo tool {name!r}; one of {', '.join(ZOO_TOOLS)}")
     tool = ZOO_TOOLS[name]
     prepare()
-    with _argv([f"sb3-quadq {name}", *argv]):
+    import rl_zoo3.enjoy
+    import rl_zoo3.utils
+
+    explained = _explain_missing_model(rl_zoo3.utils.get_model_path)
+    with (_argv([f"sb3-quadq {name}", *argv]), mock.patch.object(rl_zoo3.utils, "get_model_path", explained),
+          mock.patch.object(rl_zoo3.enjoy, "get_model_path", explained)):  # fmt: skip
         if tool.function is None:
             runpy.run_module(tool.module, run_name="__main__")
         else:
@@ -149,8 +191,14 @@ def record_training(argv: list[str] | None = None) -> None:
             args = [sys.executable, "-m", __name__, "record-video", *args[len(ZOO_RECORD_VIDEO) :]]
         return call(args, *rest, **kwargs)
 
+    argv = list(sys.argv[1:] if argv is None else argv)
+    # rl-zoo3 lists the videos to join with paths relative to the working directory, which ffmpeg reads relative to
+    # the list's folder: with a relative -o the joined training.mp4 is never written.
+    for i, arg in enumerate(argv[:-1]):
+        if arg in ("-o", "--output-folder"):
+            argv[i + 1] = os.path.abspath(argv[i + 1])
     with _ffmpeg_on_path(), mock.patch.object(subprocess, "call", redirected):
-        run_zoo_tool("record-training", sys.argv[1:] if argv is None else argv)
+        run_zoo_tool("record-training", argv)
 
 
 #: ``sb3-quadq VERB`` for each tool (:mod:`sb3_quadq.cli` lists them).
