@@ -153,6 +153,19 @@ def is_our_env(env_id: str) -> bool:
     return str(gym.spec(env_id).entry_point).startswith("sb3_quadq")
 
 
+def monitor_kwargs_for(env_id: str, monitor_kwargs: dict[str, Any]) -> dict[str, Any]:
+    """The training envs' ``Monitor`` arguments: the config's ``monitor_kwargs``, plus ``info_keywords`` =
+    :data:`MONITOR_KEYS` on our envs where the config names none (rl-zoo3 itself records ``is_success`` only for
+    robotics envs and ``parking-v0``; every episode of ours ends with these keys in ``info``).
+
+    :param env_id: the training env
+    :param monitor_kwargs: the config's ``monitor_kwargs`` (``{}`` when it has none)
+    """
+    if is_our_env(env_id) and "info_keywords" not in monitor_kwargs:
+        return {**monitor_kwargs, "info_keywords": MONITOR_KEYS}
+    return monitor_kwargs
+
+
 LIVE_MONITOR = re.compile(r"^(\d+)\.monitor\.csv$")
 ARCHIVED_MONITOR = re.compile(r"^(\d+)\.(?:from_(\d+)_)?until_(\d+)\.monitor\.csv$")
 
@@ -343,9 +356,7 @@ class QuadQExperimentManager(ExperimentManager):
     def _preprocess_hyperparams(self, hyperparams: dict[str, Any]):  # type: ignore[override]
         hyperparams, env_wrapper, callbacks, vec_env_wrapper = super()._preprocess_hyperparams(hyperparams)
         self._check_hyperparameter_names(hyperparams)
-        if is_our_env(self.env_name.gym_id) and "info_keywords" not in self.monitor_kwargs:
-            # rl-zoo3 records is_success only for robotics envs and parking-v0; every episode of ours ends with it.
-            self.monitor_kwargs = {**self.monitor_kwargs, "info_keywords": MONITOR_KEYS}
+        self.monitor_kwargs = monitor_kwargs_for(self.env_name.gym_id, self.monitor_kwargs)
         if self.resume_state is not None:
             self.total_timesteps = self.resume_state["total_timesteps"]
             self.n_timesteps = self.total_timesteps - self.resume_state["timesteps"]
