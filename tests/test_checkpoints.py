@@ -150,6 +150,12 @@ def test_train_py_resumes_a_killed_run(tmp_path):
     assert list(metrics["checkpoint"]) == [1, 1, 2, 2, 3, 3]
     assert list(tmp_path.joinpath("quadq").glob("RampMerge-v1_*")) == [folder], "resumed in the same folder"
     assert len(list(folder.glob("*.monitor.csv"))) == 2  # the archived part and the resumed part
+    # The RL Zoo's names: every checkpoint of both attempts, and the best of all three (enjoy --load-best).
+    models = sorted((folder / "checkpoints").glob("checkpoint_*_steps.zip"))
+    for steps, model in zip((500, 1000, 1500), models, strict=True):
+        assert os.path.samefile(folder / f"rl_model_{steps}_steps.zip", model)
+    best = metrics.groupby("checkpoint")["return"].mean().idxmax()
+    assert os.path.samefile(folder / "best_model.zip", models[best - 1])
 
 
 @pytest.mark.slow
