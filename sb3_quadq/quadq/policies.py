@@ -10,8 +10,11 @@ from gymnasium import spaces
 from stable_baselines3.common.policies import BaseModel, BasePolicy
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, CombinedExtractor, FlattenExtractor, NatureCNN
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
+from stable_baselines3.common.utils import is_vectorized_observation
 from torch import nn
 from torch.nn import functional as F
+
+from sb3_quadq.quadq.buffers import FlatDictObs, flattens_to_one_array
 
 CONTROL_ERROR_KEY = "control_error"
 CONTROL_ERROR_RATE_KEY = "control_error_rate"
@@ -125,17 +128,17 @@ class StackedMLP(nn.Module):
         tensors = [chunk.view(shape) for chunk, shape in zip(chunks, self.shapes, strict=True)]
         return list(zip(tensors[0::2], tensors[1::2], strict=True))
 
-    def forward(self, x: th.Tensor, only: int | None = None) -> list[th.Tensor]:
+    def forward(self, x: th.Tensor, select: slice | None = None) -> list[th.Tensor]:
         """
         :param x: input, shape (batch, in_dim)
-        :param only: evaluate only this sub-network (e.g. V alone for the TD target)
+        :param select: evaluate only these sub-networks (e.g. V alone for the TD target, the μ heads to act)
         :return: one output per sub-network evaluated, shape (batch, out_dim)
         """
         layers = self.layers()
         indices = range(self.n_nets)
-        if only is not None:
-            layers = [(weight[only : only + 1], bias[only : only + 1]) for weight, bias in layers]
-            indices = [only]
+        if select is not None:
+            layers = [(weight[select], bias[select]) for weight, bias in layers]
+            indices = indices[select]
         hidden = x.unsqueeze(0).expand(len(indices), -1, -1)
         for i, (weight, bias) in enumerate(layers):
             hidden = th.baddbmm(bias, hidden, weight)
@@ -270,15 +273,31 @@ class QuadraticQNetwork(BaseModel):
         self.register_buffer("range_pos", th.as_tensor(1.0 - zero, dtype=th.float32))
         self.register_buffer("range_neg", th.as_tensor(1.0 + zero, dtype=th.float32))
 
-    def heads(self, obs: PyTorchObs) -> dict[str, th.Tensor]:
-        """Raw outputs of every head (before the positivity transforms)."""
-        features = self.extract_features(obs, self.features_extractor)
-        mu_features = features
-        if self.mu_features_extractor is not None:
-            mu_features = self.extract_features(obs, self.mu_features_extractor)
+    def extract_features(self, obs: PyTorchObs, features_extractor: BaseFeaturesExtractor) -> th.Tensor:  # type: ignore[override]
+        # A FlatDictObs already holds what CombinedExtractor computes: one copy and several ops fewer per batch.
+        if isinstance(obs, FlatDictObs) and getattr(features_extractor, "flattens_dict", False):
+            return obs.flat
+        return super().extract_features(obs, features_extractor)
+
+    def heads(self, obs: PyTorchObs, names: tuple[str, ...] | None = None) -> dict[str, th.Tensor]:
+        """
+        Raw outputs of the heads (before the positivity transforms).
+
+        :param obs: Observations
+        :param names: evaluate only these heads (those of a stacked network that lie between them are evaluated too);
+            ``None``: every head
+        """
+        features: dict[bool, th.Tensor] = {}
         outputs: dict[str, th.Tensor] = {}
-        for names, net, own in zip(self.groups, self.head_nets, self.group_mu_features, strict=True):
-            outputs.update(zip(names, net(mu_features if own else features), strict=True))
+        for group, net, own in zip(self.groups, self.head_nets, self.group_mu_features, strict=True):
+            indices = [k for k, name in enumerate(group) if names is None or name in names]
+            if not indices:
+                continue
+            if own not in features:
+                features[own] = self.extract_features(obs, self.mu_features_extractor if own else self.features_extractor)
+            select = slice(indices[0], indices[-1] + 1)
+            every = len(indices) == len(group)  # no slicing of the weights (and of their gradients) then
+            outputs.update(zip(group[select], net(features[own], None if every else select), strict=True))
         return outputs
 
     def pid_terms(self, heads: dict[str, th.Tensor]) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
@@ -368,17 +387,16 @@ class QuadraticQNetwork(BaseModel):
 
     def state_value(self, obs: PyTorchObs) -> th.Tensor:
         """V(s) = max_a Q(s, a), shape (batch, 1); evaluates the V network alone."""
-        features = self.extract_features(obs, self.features_extractor)
-        group = next(g for g, names in enumerate(self.groups) if "value" in names)
-        return self.head_nets[group](features, only=self.groups[group].index("value"))[0]
+        return self.heads(obs, ("value",))["value"]
 
     def mu(self, obs: PyTorchObs) -> th.Tensor:
         """The greedy action μ(s) in the normalised box, shape (batch, n_actions)."""
-        return self.mu_from_heads(obs, self.heads(obs))
+        # The μ heads alone: acting needs neither M nor V (a third of the cost of a predict).
+        return self.mu_from_heads(obs, self.heads(obs, MU_HEADS))
 
     def m_matrix(self, obs: PyTorchObs) -> th.Tensor:
         """M(s), negative definite, shape (batch, n_actions, n_actions)."""
-        return self.m_from_l(self.l_matrix(self.heads(obs)["m"]))
+        return self.m_from_l(self.l_matrix(self.heads(obs, ("m",))["m"]))
 
     def sub_network_parameters(self, name: str) -> list[th.Tensor]:
         """Views of the parameters of one head (``"m"``, ``"value"``, ``"mu"``, ``"a_max"``, ...), for inspection."""
@@ -532,6 +550,10 @@ class QuadQPolicy(BasePolicy):
         self.q_net_target = self.make_q_net()
         self.q_net_target.load_state_dict(self.q_net.state_dict())
         self.q_net_target.set_training_mode(False)
+        modules = list(self.q_net.modules())
+        self._plain_train_modules = modules if all(type(m).train is nn.Module.train for m in modules) else None
+        extractors = [self.q_net.features_extractor, self.q_net.mu_features_extractor]
+        self.flat_observations = all(e is None or getattr(e, "flattens_dict", False) for e in extractors)
         self.optimizer = self.optimizer_class(  # type: ignore[call-arg]
             self.q_net.parameters(),
             lr=lr_schedule(1),
@@ -545,12 +567,41 @@ class QuadQPolicy(BasePolicy):
             net_args["mu_features_extractor"] = self.make_features_extractor()
         return QuadraticQNetwork(**net_args).to(self.device)
 
+    @property
+    def device(self) -> th.device:
+        # One parameter's device: SB3's property walks every module, at every predict (15 us of 100).
+        q_net = getattr(self, "q_net", None)
+        return super().device if q_net is None else q_net.head_nets[0].flat.device
+
+    def make_features_extractor(self) -> BaseFeaturesExtractor:
+        extractor = super().make_features_extractor()
+        # Marks an extractor whose features are the keys flattened and concatenated (what FlatDictObs holds).
+        extractor.flattens_dict = (
+            type(extractor) is CombinedExtractor
+            and flattens_to_one_array(self.observation_space)
+            and all(type(sub) is nn.Flatten for sub in extractor.extractors.values())
+        )
+        return extractor
+
     def forward(self, obs: PyTorchObs, deterministic: bool = True) -> th.Tensor:
         return self._predict(obs, deterministic=deterministic)
 
     def _predict(self, observation: PyTorchObs, deterministic: bool = True) -> th.Tensor:
         # The policy is the greedy action μ(s) either way: exploration is the action noise added by the algorithm.
         return self.q_net.mu(observation)
+
+    def obs_to_tensor(self, observation: np.ndarray | dict[str, np.ndarray]) -> tuple[PyTorchObs, bool]:
+        if not (isinstance(observation, dict) and self.flat_observations):
+            return super().obs_to_tensor(observation)
+        # One concatenation instead of SB3's deep copy and one tensor per key: the same float32 values, 3x faster.
+        columns, vectorized = [], False
+        for key, space in self.observation_space.spaces.items():  # type: ignore[attr-defined]
+            value = np.asarray(observation[key])
+            vectorized = vectorized or is_vectorized_observation(value, space)
+            columns.append(value.reshape(-1, math.prod(space.shape)))
+        flat = th.as_tensor(np.concatenate(columns, axis=1, dtype=np.float32), device=self.device)
+        shapes = {key: space.shape for key, space in self.observation_space.spaces.items()}  # type: ignore[attr-defined]
+        return FlatDictObs.from_flat(flat, shapes), vectorized
 
     def _as_obs_tensor(self, obs: PyTorchObs | np.ndarray | dict[str, np.ndarray]) -> PyTorchObs:
         if isinstance(obs, th.Tensor) or (isinstance(obs, dict) and all(isinstance(v, th.Tensor) for v in obs.values())):
@@ -585,7 +636,15 @@ class QuadQPolicy(BasePolicy):
 
         :param mode: if true, set to training mode, else set to evaluation mode
         """
-        self.q_net.set_training_mode(mode)
+        if mode == self.training == self.q_net.training:
+            return
+        # SB3 switches the mode at every predict and every train call: setting the flags of a cached list of the
+        # modules is what nn.Module.train does, without its recursive walk (0.03 ms a call).
+        if self._plain_train_modules is None:
+            self.q_net.set_training_mode(mode)
+        else:
+            for module in self._plain_train_modules:
+                module.training = mode
         self.training = mode
 
     def _get_constructor_parameters(self) -> dict[str, Any]:

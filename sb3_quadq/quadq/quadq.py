@@ -1,6 +1,8 @@
+import contextlib
 import io
 import math
 import pathlib
+from collections.abc import Iterator
 from numbers import Real
 from typing import Any, ClassVar, TypeVar
 
@@ -15,7 +17,9 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, ReplayBufferSamples, Schedule, TrainFrequencyUnit
 from stable_baselines3.common.utils import get_parameters_by_name, polyak_update
 from torch.nn import functional as F
+from torch.optim import optimizer as torch_optimizer
 
+from sb3_quadq.quadq.buffers import FlatDictReplayBuffer, flattens_to_one_array
 from sb3_quadq.quadq.policies import (
     CnnPolicy,
     MlpPolicy,
@@ -31,6 +35,60 @@ LOSSES = ("mse", "huber")
 # "auto" pre-training: the paper's schedule, at most this fraction of the first learn() call's gradient steps.
 PAPER_PRETRAIN_STEPS = 1_000
 AUTO_PRETRAIN_FRACTION = 0.1
+
+
+# The smallest positive float32, a denormal: multiplying it by 1 gives 0 exactly when denormals are flushed.
+_SMALLEST_DENORMAL = th.tensor([1], dtype=th.int32).view(th.float32)
+
+
+@contextlib.contextmanager
+def flush_denormals() -> Iterator[None]:
+    """
+    Flush denormal floats to zero in this thread (``torch.set_flush_denormal``), restoring the previous mode after.
+
+    Adam's first moments of weights whose gradient has become zero decay through the denormal range, where the CPU
+    computes far slower: with it the fused Adam step on RampMerge-v1 took 0.19 ms instead of 0.44 ms. Values below
+    1.2e-38 become 0, which changes no weight of these networks (an update of that size is below their float32 ulp).
+    """
+    was_on = (_SMALLEST_DENORMAL * 1.0).item() == 0.0
+    if was_on or not th.set_flush_denormal(True):  # already on, or a CPU without the mode
+        yield
+        return
+    try:
+        yield
+    finally:
+        th.set_flush_denormal(False)
+
+
+def fused_adam_step(optimizer: th.optim.Optimizer) -> bool:
+    """
+    One step of a fused ``Adam``, calling its kernel as ``Adam.step`` does, without the per-step bookkeeping around it.
+
+    That bookkeeping (hooks, grouping the tensors by device) cost 0.1 ms a step, more than the kernel for these
+    networks. Applies to a plain ``Adam(fused=True)`` with one parameter group, its state created by a first
+    ``step()`` and no hooks; returns ``False`` (nothing done) otherwise, and the caller steps the optimizer itself.
+    """
+    if type(optimizer) is not th.optim.Adam or len(optimizer.param_groups) != 1:
+        return False
+    group = optimizer.param_groups[0]
+    if not group["fused"] or group["amsgrad"] or group["maximize"] or group["capturable"] or group["differentiable"]:
+        return False
+    if optimizer._optimizer_step_pre_hooks or optimizer._optimizer_step_post_hooks:
+        return False
+    if torch_optimizer._global_optimizer_pre_hooks or torch_optimizer._global_optimizer_post_hooks:
+        return False
+    params = [p for p in group["params"] if p.grad is not None]
+    states = [optimizer.state.get(p) for p in params]
+    if not params or any(not state for state in states) or any(p.grad.is_sparse or p.is_complex() for p in params):
+        return False
+    steps = [state["step"] for state in states]
+    th._foreach_add_(steps, 1)
+    beta1, beta2 = group["betas"]
+    kernel = th._fused_adamw_ if group.get("decoupled_weight_decay", False) else th._fused_adam_
+    kernel(params, [p.grad for p in params], [state["exp_avg"] for state in states],
+           [state["exp_avg_sq"] for state in states], [], steps, amsgrad=False, lr=group["lr"], beta1=beta1, beta2=beta2,
+           weight_decay=group["weight_decay"], eps=group["eps"], maximize=False, grad_scale=None, found_inf=None)  # fmt: skip
+    return True
 
 
 class NonFiniteTrainingError(FloatingPointError):
@@ -242,6 +300,9 @@ class QuadQ(OffPolicyAlgorithm):
             raise ValueError(f"exploration_noise_std must be a finite number >= 0, got {exploration_noise_std}")
 
     def _setup_model(self) -> None:
+        if self.replay_buffer_class is None and self.n_steps == 1 and flattens_to_one_array(self.observation_space):
+            # Dict observations stored flat: a sample is one tensor per batch instead of one per key (same values).
+            self.replay_buffer_class = FlatDictReplayBuffer
         super()._setup_model()
         self._create_aliases()
         if self.action_noise is None and self.exploration_noise_std > 0:
@@ -257,6 +318,7 @@ class QuadQ(OffPolicyAlgorithm):
     def _create_aliases(self) -> None:
         self.q_net = self.policy.q_net
         self.q_net_target = self.policy.q_net_target
+        self._q_net_parameters = list(self.q_net.parameters())
 
     @property
     def pretraining(self) -> bool:
@@ -303,32 +365,38 @@ class QuadQ(OffPolicyAlgorithm):
         self._update_learning_rate(self.policy.optimizer)
 
         losses = []
-        for _ in range(gradient_steps):
-            replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
-            target = self.td_target(replay_data)
-            pretraining = self.pretraining
-            out = self.q_net(replay_data.observations, replay_data.actions, freeze_mu=pretraining)
-            loss = self._loss_fn(out["q"], target)
-            penalty = None if pretraining else self.q_net.mu_bound_penalty(out["heads"])
-            if penalty is not None:
-                loss = loss + penalty
-            loss_value = loss.item()
-            if not math.isfinite(loss_value):
-                self._raise_non_finite(loss_value, out, target)
-            losses.append(loss_value)
-
-            self.policy.optimizer.zero_grad()
-            loss.backward()
-            if self.max_grad_norm is not None:
-                th.nn.utils.clip_grad_norm_(self.q_net.parameters(), self.max_grad_norm)
-            self.policy.optimizer.step()
-            self._n_updates += 1
-            if self._n_updates % self.target_update_interval == 0:
-                polyak_update(self.q_net.parameters(), self.q_net_target.parameters(), self.tau)
-                polyak_update(self.batch_norm_stats, self.batch_norm_stats_target, 1.0)
+        with flush_denormals():
+            for _ in range(gradient_steps):
+                replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
+                target = self.td_target(replay_data)
+                pretraining = self.pretraining
+                out = self.q_net(replay_data.observations, replay_data.actions, freeze_mu=pretraining)
+                loss = self._loss_fn(out["q"], target)
+                penalty = None if pretraining else self.q_net.mu_bound_penalty(out["heads"])
+                if penalty is not None:
+                    loss = loss + penalty
+                loss_value = loss.item()
+                if not math.isfinite(loss_value):
+                    self._raise_non_finite(loss_value, out, target)
+                losses.append(loss_value)
+                self._gradient_step(loss)
 
         if losses:
             self._record_train_stats(np.mean(losses), out, penalty, pretraining)
+
+    def _gradient_step(self, loss: th.Tensor) -> None:
+        """Back-propagate the loss, step the optimizer, update the target network every ``target_update_interval``."""
+        for param in self._q_net_parameters:  # optimizer.zero_grad(set_to_none=True) without its hooks: 0.07 ms less
+            param.grad = None
+        loss.backward()
+        if self.max_grad_norm is not None:
+            th.nn.utils.clip_grad_norm_(self._q_net_parameters, self.max_grad_norm)
+        if not fused_adam_step(self.policy.optimizer):
+            self.policy.optimizer.step()
+        self._n_updates += 1
+        if self._n_updates % self.target_update_interval == 0:
+            polyak_update(self.q_net.parameters(), self.q_net_target.parameters(), self.tau)
+            polyak_update(self.batch_norm_stats, self.batch_norm_stats_target, 1.0)
 
     def _record_train_stats(self, loss: float, out: dict, penalty: th.Tensor | None, pretraining: bool) -> None:
         with th.no_grad():
@@ -411,7 +479,7 @@ class QuadQ(OffPolicyAlgorithm):
     def _excluded_save_params(self) -> list[str]:
         # The batch norm stats are views of the policy's buffers, rebuilt by _setup_model.
         return [*super()._excluded_save_params(), "q_net", "q_net_target", "_loss_fn", "batch_norm_stats",
-                "batch_norm_stats_target"]  # fmt: skip
+                "batch_norm_stats_target", "_q_net_parameters"]  # fmt: skip
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         state_dicts = ["policy", "policy.optimizer"]
