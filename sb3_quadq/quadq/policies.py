@@ -644,7 +644,7 @@ class QuadQPolicy(BasePolicy):
             self.q_net.set_training_mode(mode)
         else:
             for module in self._plain_train_modules:
-                module.training = mode
+                module.__dict__["training"] = mode  # a plain attribute: what nn.Module.__setattr__ would store
         self.training = mode
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
