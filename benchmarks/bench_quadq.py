@@ -29,7 +29,7 @@ from stable_baselines3 import TD3
 from stable_baselines3.common.base_class import BaseAlgorithm
 
 import sb3_quadq
-import sb3_quadq.envs  # noqa: F401  (registers the driving tasks)
+import sb3_quadq.envs
 from sb3_quadq import QuadQ
 
 PENDULUM = "Pendulum-v1"

@@ -406,3 +406,44 @@ def test_double_import_does_not_reregister():
     importlib.reload(envs)
     assert gym.spec("LaneChange-v0").entry_point == "sb3_quadq.envs.lane_change:LaneChangeEnv"
     assert isinstance(gym.make("RampMerge-v1").unwrapped, RampMergeEnv)
+
+
+def _episodes(env_id: str, n_episodes: int = 4) -> list[tuple]:
+    """Observation bytes, reward, flags and info of every step of a few zero-action and random-action episodes."""
+    env, rng, steps = gym.make(env_id), np.random.default_rng(0), []
+    for episode in range(n_episodes):
+        env.reset(seed=200 + episode)
+        done = False
+        while not done:
+            zero = np.zeros(env.action_space.shape, np.float32)
+            action = rng.uniform(env.action_space.low, env.action_space.high).astype(np.float32) if episode % 2 else zero
+            obs, reward, terminated, truncated, info = env.step(action)
+            features = np.concatenate([obs[key] for key in sorted(obs)]).tobytes()
+            steps.append((features, reward, terminated, truncated, repr(sorted(info.items(), key=lambda item: item[0]))))
+            done = terminated or truncated
+    return steps
+
+
+@pytest.mark.parametrize("env_id", ["RampMerge-v1", "LaneChange-v0"])
+def test_scalar_clip_controllers_drive_as_highway_envs(env_id, monkeypatch):
+    from highway_env.vehicle.behavior import IDMVehicle
+    from highway_env.vehicle.controller import ControlledVehicle
+
+    from sb3_quadq.envs.vehicles import MergingVehicle
+
+    fast = _episodes(env_id)
+    monkeypatch.setattr(TrafficVehicle, "idm_mobil_act", IDMVehicle.act)
+    monkeypatch.setattr(TrafficVehicle, "acceleration", IDMVehicle.acceleration)
+    for vehicle_class in (TrafficVehicle, MergingVehicle):
+        monkeypatch.setattr(vehicle_class, "steering_control", ControlledVehicle.steering_control)
+    highway_env_steps = _episodes(env_id)
+    assert len(fast) == len(highway_env_steps) > 300
+    assert fast == highway_env_steps  # bit for bit
+
+
+def test_scalar_clip_is_np_clip():
+    from sb3_quadq.envs.controllers import clip
+
+    for value in (-3.0, -1.0, 0.2, 1.0, 7.5, float("inf"), float("-inf")):
+        assert clip(value, -1.0, 1.0) == np.clip(value, -1.0, 1.0)
+    assert np.isnan(clip(float("nan"), -1.0, 1.0))

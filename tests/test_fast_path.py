@@ -16,20 +16,13 @@ import sb3_quadq.envs  # noqa: F401
 from sb3_quadq import QuadQ
 from sb3_quadq.quadq import quadq as quadq_module
 from sb3_quadq.quadq.buffers import FlatDictObs, FlatDictReplayBuffer
-from sb3_quadq.quadq.policies import QuadraticQNetwork
 from sb3_quadq.quadq.quadq import flush_denormals, fused_adam_step
-
-
-def _slow_mu(self, obs):
-    return self.mu_from_heads(obs, self.heads(obs))
-
 
 # Each optimisation, and how to turn it off.
 OPTIMISATIONS = {
     "flat replay buffer": lambda mp, kwargs: kwargs.update(replay_buffer_class=DictReplayBuffer),
     "fused Adam kernel called directly": lambda mp, kwargs: mp.setattr(quadq_module, "fused_adam_step", lambda opt: False),
     "flushed denormals": lambda mp, kwargs: mp.setattr(quadq_module, "flush_denormals", contextlib.nullcontext),
-    "mu heads alone to act": lambda mp, kwargs: mp.setattr(QuadraticQNetwork, "mu", _slow_mu),
     "flat observations to act": lambda mp, kwargs: kwargs.update(_flat_observations=False),
     "mode switches without module walks": lambda mp, kwargs: kwargs.update(_plain_train_modules=None),
 }

@@ -19,6 +19,7 @@ from highway_env.road.road import LaneIndex
 from highway_env.vehicle.behavior import IDMVehicle
 from highway_env.vehicle.kinematics import Vehicle
 
+from sb3_quadq.envs.controllers import ScalarIDMMixin
 from sb3_quadq.envs.road import FastLaneMixin, FastRoad
 
 KMH = 1 / 3.6
@@ -59,7 +60,7 @@ DEFENSIVE = DriverProfile("defensive", 1.2, 1.0, 2.5, 1.6, 0.6, 0.4, 1.0, 0.9, 3
 PROFILES = {p.name: p for p in (NORMAL, AGGRESSIVE, DEFENSIVE)}
 
 
-class TrafficVehicle(FastLaneMixin, IDMVehicle):
+class TrafficVehicle(FastLaneMixin, ScalarIDMMixin, IDMVehicle):
     """An IDM/MOBIL vehicle with its own driver profile that may yield to the ego.
 
     :param road: the road
@@ -99,7 +100,7 @@ class TrafficVehicle(FastLaneMixin, IDMVehicle):
         """IDM + MOBIL, then yielding to the ego if it announced a move into this vehicle's lane ahead of it."""
         if self.crashed:
             return
-        super().act()
+        self.idm_mobil_act()
         if self.will_yield and self.road.ego_intent is not None:
             ego, target_lane = self.road.ego_intent
             same_line = self.road.lane_group(target_lane) == self.road.lane_group(self.lane_index)

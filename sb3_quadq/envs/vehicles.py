@@ -22,6 +22,7 @@ from highway_env.road.road import LaneIndex
 from highway_env.vehicle.controller import ControlledVehicle
 from highway_env.vehicle.kinematics import Vehicle
 
+from sb3_quadq.envs.controllers import ScalarSteeringMixin, clip
 from sb3_quadq.envs.road import FastLaneMixin, FastRoad
 
 
@@ -139,7 +140,7 @@ class YawControlledVehicle(FastLaneMixin, Vehicle):
         super().step(dt)
 
 
-class MergingVehicle(FastLaneMixin, ControlledVehicle):
+class MergingVehicle(FastLaneMixin, ScalarSteeringMixin, ControlledVehicle):
     """Ramp-merge ego: longitudinal acceleration from the agent, lane-centre following laterally.
 
     :param road: the road
@@ -159,9 +160,8 @@ class MergingVehicle(FastLaneMixin, ControlledVehicle):
         if self.crashed:
             return
         self.follow_road()
-        steering = float(
-            np.clip(self.steering_control(self.target_lane_index), -self.MAX_STEERING_ANGLE, self.MAX_STEERING_ANGLE)
-        )
+        steering = clip(self.steering_control(self.target_lane_index), -self.MAX_STEERING_ANGLE, self.MAX_STEERING_ANGLE)
+        steering = float(steering)
         Vehicle.act(self, {"steering": steering, "acceleration": self.commanded_acceleration})
 
     def step(self, dt: float) -> None:

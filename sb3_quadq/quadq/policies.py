@@ -391,8 +391,8 @@ class QuadraticQNetwork(BaseModel):
 
     def mu(self, obs: PyTorchObs) -> th.Tensor:
         """The greedy action μ(s) in the normalised box, shape (batch, n_actions)."""
-        # The μ heads alone: acting needs neither M nor V (a third of the cost of a predict).
-        return self.mu_from_heads(obs, self.heads(obs, MU_HEADS))
+        # Every head: at the batch sizes of acting, slicing out the μ heads costs more ops than M and V's arithmetic.
+        return self.mu_from_heads(obs, self.heads(obs))
 
     def m_matrix(self, obs: PyTorchObs) -> th.Tensor:
         """M(s), negative definite, shape (batch, n_actions, n_actions)."""
