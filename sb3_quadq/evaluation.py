@@ -26,10 +26,14 @@ compared on identical traffic (a paired comparison). Everything is written to th
 """
 
 import csv
+import ctypes
 import json
 import math
+import multiprocessing
 import os
 import shutil
+import signal
+import sys
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -81,6 +85,7 @@ def run_test_episodes(
     n_envs: int = 10,
     n_trace_episodes: int = 0,
     deterministic: bool = True,
+    episodes: Sequence[int] | None = None,
 ) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     """
     Run one test episode per seed; ``n_envs`` envs step side by side so that the policy sees batches.
@@ -91,8 +96,11 @@ def run_test_episodes(
     :param n_envs: envs run side by side
     :param n_trace_episodes: record the per-step ego trace of the first episodes
     :param deterministic: greedy actions
+    :param episodes: the episodes' numbers in the rows and traces (default 0, 1, ...: a share of a larger set
+        keeps its numbers, and its episodes below ``n_trace_episodes`` are traced)
     :return: one row per episode (``EPISODE_COLUMNS`` without checkpoint/timesteps) and the trace rows
     """
+    numbers = list(range(len(seeds))) if episodes is None else list(episodes)
     vec_normalize = model.get_vec_normalize_env()
     envs = [make_env() for _ in range(min(n_envs, len(seeds)))]
     dt = getattr(envs[0].unwrapped, "dt", math.nan) if envs else math.nan  # [s] per step, for the trace's time
@@ -123,13 +131,13 @@ def run_test_episodes(
             assert state is not None
             obs, reward, terminated, truncated, info = envs[i].step(action)
             state["obs"], state["return"], state["length"] = obs, state["return"] + float(reward), state["length"] + 1
-            if state["episode"] < n_trace_episodes:
-                traces.append({"episode": state["episode"], "step": state["length"], "time": state["length"] * dt,
+            if numbers[state["episode"]] < n_trace_episodes:
+                traces.append({"episode": numbers[state["episode"]], "step": state["length"], "time": state["length"] * dt,
                                "action": float(np.asarray(action).ravel()[0]),
                                **{key: _as_float(info.get(key)) for key in TRACE_KEYS}})  # fmt: skip
             if terminated or truncated:
                 rows[state["episode"]] = {
-                    "episode": state["episode"],
+                    "episode": numbers[state["episode"]],
                     "seed": int(seeds[state["episode"]]),
                     "return": state["return"],
                     "length": state["length"],
@@ -144,6 +152,58 @@ def run_test_episodes(
                     start(i)
     for env in envs:
         env.close()
+    return rows, traces
+
+
+# What the forked workers of run_test_episodes_in_workers evaluate: set just before the fork, so that they inherit the
+# model and the env factory instead of receiving them pickled (the factory may be a closure).
+_FORKED_EVALUATION: dict[str, Any] | None = None
+
+
+def _die_with_parent() -> None:
+    ctypes.CDLL(None).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG: no worker outlives a killed training
+
+
+def _evaluate_share(worker: int) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    job = _FORKED_EVALUATION
+    assert job is not None
+    seeds, n_workers = job["seeds"], job["n_workers"]
+    episodes = list(range(worker, len(seeds), n_workers))  # interleaved, so that every worker gets long and short ones
+    return run_test_episodes(job["model"], job["make_env"], [seeds[i] for i in episodes], job["n_envs"],
+                             job["n_trace_episodes"], job["deterministic"], episodes=episodes)  # fmt: skip
+
+
+def run_test_episodes_in_workers(
+    model: BaseAlgorithm,
+    make_env: Callable[[], gym.Env],
+    seeds: Sequence[int],
+    n_envs: int = 10,
+    n_trace_episodes: int = 0,
+    deterministic: bool = True,
+    n_workers: int = 2,
+) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """
+    :func:`run_test_episodes` shared between ``n_workers`` processes forked for the call, each with ``n_envs /
+    n_workers`` of the envs and every ``n_workers``-th episode: the simulation, most of a checkpoint's time, runs on
+    as many cores. Rows and traces come back in episode order, as from one process. Where ``fork`` is not available
+    (not Linux), or with one worker, it is :func:`run_test_episodes`.
+
+    :param n_workers: processes (the same number on every machine gives the same batches, so the same results)
+    :return: as :func:`run_test_episodes`
+    """
+    global _FORKED_EVALUATION
+    n_workers = min(n_workers, len(seeds))
+    if n_workers <= 1 or not sys.platform.startswith("linux"):
+        return run_test_episodes(model, make_env, seeds, n_envs, n_trace_episodes, deterministic)
+    _FORKED_EVALUATION = dict(model=model, make_env=make_env, seeds=list(seeds), n_envs=max(1, math.ceil(n_envs / n_workers)),
+                              n_trace_episodes=n_trace_episodes, deterministic=deterministic, n_workers=n_workers)  # fmt: skip
+    try:
+        with multiprocessing.get_context("fork").Pool(n_workers, initializer=_die_with_parent) as pool:
+            shares = pool.map(_evaluate_share, range(n_workers))
+    finally:
+        _FORKED_EVALUATION = None
+    rows = sorted((row for share, _ in shares for row in share), key=lambda row: row["episode"])
+    traces = sorted((row for _, share in shares for row in share), key=lambda row: (row["episode"], row["step"]))
     return rows, traces
 
 
@@ -203,6 +263,7 @@ class CheckpointEvalCallback(BaseCallback):
     :param n_eval_episodes: test episodes per checkpoint (paper: 100)
     :param total_timesteps: the run's total budget (default: the ``total_timesteps`` given to ``learn``)
     :param n_eval_envs: test envs stepped side by side (batched policy calls)
+    :param n_eval_workers: processes the test episodes are shared between (see :func:`run_test_episodes_in_workers`)
     :param scenario_seed: episode i of every checkpoint starts from ``reset(seed=scenario_seed + i)``
     :param n_trace_episodes: episodes whose per-step trace is kept (paper Fig. 6)
     :param save_replay_buffer: keep the latest replay buffer next to the checkpoints, so the run can resume
@@ -217,6 +278,7 @@ class CheckpointEvalCallback(BaseCallback):
         n_eval_episodes: int = 100,
         total_timesteps: int | None = None,
         n_eval_envs: int = 10,
+        n_eval_workers: int = 1,
         scenario_seed: int = 1_000_000,
         n_trace_episodes: int = 10,
         save_replay_buffer: bool = True,
@@ -233,6 +295,7 @@ class CheckpointEvalCallback(BaseCallback):
         self.n_eval_episodes = n_eval_episodes
         self.total_timesteps = total_timesteps
         self.n_eval_envs = n_eval_envs
+        self.n_eval_workers = n_eval_workers
         self.seeds = [scenario_seed + i for i in range(n_eval_episodes)]
         self.n_trace_episodes = n_trace_episodes
         self.save_replay_buffer = save_replay_buffer
@@ -310,9 +373,9 @@ class CheckpointEvalCallback(BaseCallback):
 
     def _checkpoint(self, index: int) -> None:
         start = time.perf_counter()
-        rows, traces = run_test_episodes(
-            self.model, self.make_eval_env, self.seeds, self.n_eval_envs, self.n_trace_episodes, deterministic=True
-        )
+        rows, traces = run_test_episodes_in_workers(self.model, self.make_eval_env, self.seeds, self.n_eval_envs,
+                                                    self.n_trace_episodes, deterministic=True,
+                                                    n_workers=self.n_eval_workers)  # fmt: skip
         self.eval_seconds += time.perf_counter() - start
         stamp = {"checkpoint": index, "timesteps": self.num_timesteps}
         self.rows += [{**stamp, **row} for row in rows]

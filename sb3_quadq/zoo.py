@@ -133,6 +133,7 @@ class TrainOptions:
         ``QuadQExperimentManager._choose_evaluation``)
     :param checkpoint_episodes: test episodes per checkpoint
     :param checkpoint_envs: test envs stepped side by side
+    :param checkpoint_workers: processes the test episodes are shared between
     :param resume: run folder to resume from its last checkpoint
     :param no_progress: no progress bar, even on a terminal
     :param eval_freq_given: whether ``--eval-freq`` was on the command line
@@ -143,6 +144,7 @@ class TrainOptions:
     checkpoint_episodes: int = 100
     checkpoint_envs: int = 10
     resume: str | None = None
+    checkpoint_workers: int = 2
     no_progress: bool = False
     eval_freq_given: bool = False
     seed_given: bool = False
@@ -413,6 +415,7 @@ class QuadQExperimentManager(ExperimentManager):
                     n_eval_episodes=self.options.checkpoint_episodes,
                     total_timesteps=self.total_timesteps,
                     n_eval_envs=self.options.checkpoint_envs,
+                    n_eval_workers=self.options.checkpoint_workers,
                     verbose=self.verbose,
                 )
             )
@@ -553,6 +556,9 @@ def train_options_parser() -> argparse.ArgumentParser:
                        help="test episodes per checkpoint (default 100)")
     group.add_argument("--checkpoint-envs", type=int, default=10, metavar="N",
                        help="test envs stepped side by side (default 10)")
+    group.add_argument("--checkpoint-workers", type=int, default=2, metavar="N",
+                       help="processes the test episodes are shared between, each with its share of the envs "
+                            "(default 2; forked on Linux, 1 elsewhere)")
     group.add_argument("--resume", type=str, default=None, metavar="RUN_DIR",
                        help="resume the run in RUN_DIR from its last checkpoint (repeat the run's command and add this)")
     group.add_argument("--no-progress", action="store_true",
@@ -569,7 +575,8 @@ def parse_train_options(argv: list[str]) -> tuple[TrainOptions, list[str]]:
     """Take our flags off a ``train.py`` command line; the rest goes to rl-zoo3."""
     ours, rest = train_options_parser().parse_known_args(argv)
     bounds = (("--n-checkpoints", ours.n_checkpoints, 0), ("--checkpoint-episodes", ours.checkpoint_episodes, 1),
-              ("--checkpoint-envs", ours.checkpoint_envs, 1))  # fmt: skip
+              ("--checkpoint-envs", ours.checkpoint_envs, 1),
+              ("--checkpoint-workers", ours.checkpoint_workers, 1))  # fmt: skip
     for flag, value, low in bounds:
         if value is not None and value < low:
             raise SystemExit(f"train.py: error: {flag} must be >= {low}, got {value}")
@@ -582,7 +589,7 @@ def parse_train_options(argv: list[str]) -> tuple[TrainOptions, list[str]]:
         raise SystemExit(f"train.py: error: --resume {ours.resume!r} is not a folder")
     options = TrainOptions(ours.n_checkpoints, ours.checkpoint_episodes, ours.checkpoint_envs, ours.resume,
                            no_progress=ours.no_progress, eval_freq_given=_option_given(rest, "--eval-freq"),
-                           seed_given=_option_given(rest, "--seed"))  # fmt: skip
+                           seed_given=_option_given(rest, "--seed"), checkpoint_workers=ours.checkpoint_workers)  # fmt: skip
     return options, rest
 
 

@@ -18,7 +18,7 @@ from stable_baselines3.common.monitor import Monitor
 from sb3_quadq import QuadQ, plots
 from sb3_quadq.envs import METRIC_KEYS
 from sb3_quadq.envs.reference_policies import ReferencePolicy
-from sb3_quadq.evaluation import CheckpointEvalCallback, checkpoint_schedule, run_test_episodes
+from sb3_quadq.evaluation import CheckpointEvalCallback, checkpoint_schedule, run_test_episodes, run_test_episodes_in_workers
 from sb3_quadq.plots import plot_training, write_figures
 from sb3_quadq.run_folder import read_state
 
@@ -64,6 +64,37 @@ def test_same_scenarios_at_every_checkpoint():
     assert all(key in rows_a[0] for key in METRIC_KEYS)
     assert rows_c[0]["termination_reason"] in {"success", "collision", "merge_failed", "timeout", "missed_gap",
                                                "unsafe_merge", "forced_braking"}  # fmt: skip
+
+
+def test_test_episodes_shared_between_workers_are_the_same_episodes():
+    """Forked workers run every other episode with half the envs: the rows and traces of one process, in order.
+
+    Exactly for the scripted PD (element-wise, no batch effect); a network's returns to rounding (its batches differ).
+    """
+    seeds = [11, 12, 13, 14, 15]
+    make_env = lambda: gym.make("RampMerge-v1")  # noqa: E731
+    pd = ReferencePolicy("pd", make_env())
+    one = run_test_episodes(pd, make_env, seeds, n_envs=4, n_trace_episodes=3)
+    two = run_test_episodes_in_workers(pd, make_env, seeds, n_envs=4, n_trace_episodes=3, n_workers=2)
+    assert [r["episode"] for r in two[0]] == [0, 1, 2, 3, 4] and [r["seed"] for r in two[0]] == seeds
+    assert two[0] == one[0]
+    assert two[1] == sorted(one[1], key=lambda row: (row["episode"], row["step"]))  # by episode, not as stepped
+    assert {row["episode"] for row in two[1]} == {0, 1, 2}
+    model = QuadQ("QuadQPolicy", "RampMerge-v1", seed=0)
+    rows_one, _ = run_test_episodes(model, make_env, seeds, n_envs=4)
+    rows_two, _ = run_test_episodes_in_workers(model, make_env, seeds, n_envs=4, n_workers=3)
+    assert [r["length"] for r in rows_one] == [r["length"] for r in rows_two]
+    assert np.allclose([r["return"] for r in rows_one], [r["return"] for r in rows_two], rtol=1e-6)
+
+
+def _failing_env():
+    raise RuntimeError("no test env here")
+
+
+def test_a_worker_error_reaches_the_training():
+    pd = ReferencePolicy("pd", gym.make("RampMerge-v1"))
+    with pytest.raises(RuntimeError, match="no test env here"):
+        run_test_episodes_in_workers(pd, _failing_env, [1, 2], n_workers=2)
 
 
 def test_callback_outputs(tmp_path):

@@ -157,8 +157,13 @@ def test_our_flags_parsed_and_in_the_help():
     assert options.no_progress and options.n_checkpoints == 3 and rest == ["--algo", "quadq"]
     assert not zoo.parse_train_options([])[0].no_progress
     text = zoo.train_options_parser().format_help()
-    for flag in ("--n-checkpoints", "--checkpoint-episodes", "--checkpoint-envs", "--resume", "--no-progress"):
+    for flag in ("--n-checkpoints", "--checkpoint-episodes", "--checkpoint-envs", "--checkpoint-workers", "--resume",
+                 "--no-progress"):  # fmt: skip
         assert flag in text
+    assert options.checkpoint_workers == 2
+    assert zoo.parse_train_options(["--checkpoint-workers", "1"])[0].checkpoint_workers == 1
+    with pytest.raises(SystemExit, match="--checkpoint-workers must be >= 1, got 0"):
+        zoo.parse_train_options(["--checkpoint-workers", "0"])
     assert zoo._help_requested(["--algo", "x", "-h"]) and zoo._help_requested(["--hel"])
     assert not zoo._help_requested(["--h"]) and not zoo._help_requested(["--hyperparams"])  # --h is ambiguous there
 
