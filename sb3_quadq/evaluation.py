@@ -86,9 +86,15 @@ def run_test_episodes(
     n_trace_episodes: int = 0,
     deterministic: bool = True,
     episodes: Sequence[int] | None = None,
+    n_workers: int = 1,
 ) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
     """
     Run one test episode per seed; ``n_envs`` envs step side by side so that the policy sees batches.
+
+    With ``n_workers`` > 1 (on Linux) the episodes are shared between that many processes forked for the call, each
+    with ``n_envs / n_workers`` of the envs and every ``n_workers``-th episode: the simulation, most of a checkpoint's
+    time, runs on as many cores. Rows and traces come back in episode order, as from one process; a network's returns
+    differ from one process's to rounding (its batches differ), so the same worker count gives the same results.
 
     :param model: the agent (its VecNormalize statistics, if any, normalise the observations)
     :param make_env: builds one test env
@@ -98,8 +104,11 @@ def run_test_episodes(
     :param deterministic: greedy actions
     :param episodes: the episodes' numbers in the rows and traces (default 0, 1, ...: a share of a larger set
         keeps its numbers, and its episodes below ``n_trace_episodes`` are traced)
-    :return: one row per episode (``EPISODE_COLUMNS`` without checkpoint/timesteps) and the trace rows
+    :param n_workers: processes the episodes are shared between (1: this one; ``fork`` is Linux only)
+    :return: one row per episode (``EPISODE_COLUMNS`` without checkpoint/timesteps) and the trace rows, by episode
     """
+    if min(n_workers, len(seeds)) > 1 and sys.platform.startswith("linux"):
+        return _run_in_workers(model, make_env, seeds, n_envs, n_trace_episodes, deterministic, min(n_workers, len(seeds)))
     numbers = list(range(len(seeds))) if episodes is None else list(episodes)
     vec_normalize = model.get_vec_normalize_env()
     envs = [make_env() for _ in range(min(n_envs, len(seeds)))]
@@ -152,10 +161,10 @@ def run_test_episodes(
                     start(i)
     for env in envs:
         env.close()
-    return rows, traces
+    return rows, sorted(traces, key=lambda row: (row["episode"], row["step"]))  # by episode, not as the envs stepped
 
 
-# What the forked workers of run_test_episodes_in_workers evaluate: set just before the fork, so that they inherit the
+# What the forked workers of run_test_episodes(n_workers > 1) evaluate: set just before the fork, so that they inherit the
 # model and the env factory instead of receiving them pickled (the factory may be a closure).
 _FORKED_EVALUATION: dict[str, Any] | None = None
 
@@ -173,28 +182,9 @@ def _evaluate_share(worker: int) -> tuple[list[dict[str, Any]], list[dict[str, A
                              job["n_trace_episodes"], job["deterministic"], episodes=episodes)  # fmt: skip
 
 
-def run_test_episodes_in_workers(
-    model: BaseAlgorithm,
-    make_env: Callable[[], gym.Env],
-    seeds: Sequence[int],
-    n_envs: int = 10,
-    n_trace_episodes: int = 0,
-    deterministic: bool = True,
-    n_workers: int = 2,
-) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
-    """
-    :func:`run_test_episodes` shared between ``n_workers`` processes forked for the call, each with ``n_envs /
-    n_workers`` of the envs and every ``n_workers``-th episode: the simulation, most of a checkpoint's time, runs on
-    as many cores. Rows and traces come back in episode order, as from one process. Where ``fork`` is not available
-    (not Linux), or with one worker, it is :func:`run_test_episodes`.
-
-    :param n_workers: processes (the same number on every machine gives the same batches, so the same results)
-    :return: as :func:`run_test_episodes`
-    """
+def _run_in_workers(model: BaseAlgorithm, make_env: Callable[[], gym.Env], seeds: Sequence[int], n_envs: int,
+                    n_trace_episodes: int, deterministic: bool, n_workers: int) -> tuple[list[dict], list[dict]]:  # fmt: skip
     global _FORKED_EVALUATION
-    n_workers = min(n_workers, len(seeds))
-    if n_workers <= 1 or not sys.platform.startswith("linux"):
-        return run_test_episodes(model, make_env, seeds, n_envs, n_trace_episodes, deterministic)
     _FORKED_EVALUATION = dict(model=model, make_env=make_env, seeds=list(seeds), n_envs=max(1, math.ceil(n_envs / n_workers)),
                               n_trace_episodes=n_trace_episodes, deterministic=deterministic, n_workers=n_workers)  # fmt: skip
     try:
@@ -263,7 +253,7 @@ class CheckpointEvalCallback(BaseCallback):
     :param n_eval_episodes: test episodes per checkpoint (paper: 100)
     :param total_timesteps: the run's total budget (default: the ``total_timesteps`` given to ``learn``)
     :param n_eval_envs: test envs stepped side by side (batched policy calls)
-    :param n_eval_workers: processes the test episodes are shared between (see :func:`run_test_episodes_in_workers`)
+    :param n_eval_workers: processes the test episodes are shared between (see :func:`run_test_episodes`)
     :param scenario_seed: episode i of every checkpoint starts from ``reset(seed=scenario_seed + i)``
     :param n_trace_episodes: episodes whose per-step trace is kept (paper Fig. 6)
     :param save_replay_buffer: keep the latest replay buffer next to the checkpoints, so the run can resume
@@ -373,9 +363,8 @@ class CheckpointEvalCallback(BaseCallback):
 
     def _checkpoint(self, index: int) -> None:
         start = time.perf_counter()
-        rows, traces = run_test_episodes_in_workers(self.model, self.make_eval_env, self.seeds, self.n_eval_envs,
-                                                    self.n_trace_episodes, deterministic=True,
-                                                    n_workers=self.n_eval_workers)  # fmt: skip
+        rows, traces = run_test_episodes(self.model, self.make_eval_env, self.seeds, self.n_eval_envs, self.n_trace_episodes,
+                                         deterministic=True, n_workers=self.n_eval_workers)  # fmt: skip
         self.eval_seconds += time.perf_counter() - start
         stamp = {"checkpoint": index, "timesteps": self.num_timesteps}
         self.rows += [{**stamp, **row} for row in rows]

@@ -18,7 +18,7 @@ from stable_baselines3.common.monitor import Monitor
 from sb3_quadq import QuadQ, plots
 from sb3_quadq.envs import METRIC_KEYS
 from sb3_quadq.envs.reference_policies import ReferencePolicy
-from sb3_quadq.evaluation import CheckpointEvalCallback, checkpoint_schedule, run_test_episodes, run_test_episodes_in_workers
+from sb3_quadq.evaluation import CheckpointEvalCallback, checkpoint_schedule, run_test_episodes
 from sb3_quadq.plots import plot_training, write_figures
 from sb3_quadq.run_folder import read_state
 
@@ -75,14 +75,13 @@ def test_test_episodes_shared_between_workers_are_the_same_episodes():
     make_env = lambda: gym.make("RampMerge-v1")  # noqa: E731
     pd = ReferencePolicy("pd", make_env())
     one = run_test_episodes(pd, make_env, seeds, n_envs=4, n_trace_episodes=3)
-    two = run_test_episodes_in_workers(pd, make_env, seeds, n_envs=4, n_trace_episodes=3, n_workers=2)
+    two = run_test_episodes(pd, make_env, seeds, n_envs=4, n_trace_episodes=3, n_workers=2)
     assert [r["episode"] for r in two[0]] == [0, 1, 2, 3, 4] and [r["seed"] for r in two[0]] == seeds
-    assert two[0] == one[0]
-    assert two[1] == sorted(one[1], key=lambda row: (row["episode"], row["step"]))  # by episode, not as stepped
+    assert two == one
     assert {row["episode"] for row in two[1]} == {0, 1, 2}
     model = QuadQ("QuadQPolicy", "RampMerge-v1", seed=0)
     rows_one, _ = run_test_episodes(model, make_env, seeds, n_envs=4)
-    rows_two, _ = run_test_episodes_in_workers(model, make_env, seeds, n_envs=4, n_workers=3)
+    rows_two, _ = run_test_episodes(model, make_env, seeds, n_envs=4, n_workers=3)
     assert [r["length"] for r in rows_one] == [r["length"] for r in rows_two]
     assert np.allclose([r["return"] for r in rows_one], [r["return"] for r in rows_two], rtol=1e-6)
 
@@ -94,7 +93,7 @@ def _failing_env():
 def test_a_worker_error_reaches_the_training():
     pd = ReferencePolicy("pd", gym.make("RampMerge-v1"))
     with pytest.raises(RuntimeError, match="no test env here"):
-        run_test_episodes_in_workers(pd, _failing_env, [1, 2], n_workers=2)
+        run_test_episodes(pd, _failing_env, [1, 2], n_workers=2)
 
 
 def test_callback_outputs(tmp_path):
