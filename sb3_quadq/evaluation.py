@@ -12,9 +12,11 @@ compared on identical traffic (a paired comparison). Everything is written to th
   best mean test return so far), the names the RL Zoo's ``enjoy`` / ``record_video`` load (:func:`link_zoo_models`);
 - ``evaluations.npz``: the RL Zoo's format (``timesteps``, ``results``, ``ep_lengths``, plus ``successes``), read by
   ``rl_zoo3``'s ``all_plots`` / ``plot_from_file``;
-- ``checkpoint_metrics.csv``: one row per checkpoint × episode: return, length, success, collision, termination
-  reason, ``commanded`` (the env's end-of-episode ``info["commanded"]``: whether its decision module asked for the
-  manoeuvre; empty for envs without it) and the driving metrics of ``sb3_quadq.envs.METRIC_KEYS``;
+- ``checkpoint_metrics.csv``: one row per checkpoint × episode: ``train_seconds`` (train.py's clock of the
+  training up to the checkpoint, summed over a resumed run's attempts, evaluation excluded), return, length,
+  success, collision, termination reason, ``commanded`` (the env's end-of-episode ``info["commanded"]``: whether
+  its decision module asked for the manoeuvre; empty for envs without it) and the driving metrics of
+  ``sb3_quadq.envs.METRIC_KEYS``;
 - ``checkpoint_traces.csv``: the per-step ego trace of the first ``n_trace_episodes`` episodes (paper Fig. 6), with
   the time since the episode's start (``time`` [s], the env's ``dt`` times the step; NaN for envs without ``dt``);
 - ``progress_from_<steps>.csv``: the training log (``train/loss`` ...), for the paper's Fig. 4;
@@ -61,8 +63,8 @@ from sb3_quadq.run_folder import (
     zoo_checkpoint_name,
 )
 
-EPISODE_COLUMNS = ("checkpoint", "timesteps", "episode", "seed", "return", "length", "is_success", "crashed",
-                   "termination_reason", "commanded", *METRIC_KEYS)  # fmt: skip
+EPISODE_COLUMNS = ("checkpoint", "timesteps", "train_seconds", "episode", "seed", "return", "length", "is_success",
+                   "crashed", "termination_reason", "commanded", *METRIC_KEYS)  # fmt: skip
 TRACE_COLUMNS = ("checkpoint", "timesteps", "episode", "step", "time", "action", *TRACE_KEYS)
 
 
@@ -105,7 +107,8 @@ def run_test_episodes(
     :param episodes: the episodes' numbers in the rows and traces (default 0, 1, ...: a share of a larger set
         keeps its numbers, and its episodes below ``n_trace_episodes`` are traced)
     :param n_workers: processes the episodes are shared between (1: this one; ``fork`` is Linux only)
-    :return: one row per episode (``EPISODE_COLUMNS`` without checkpoint/timesteps) and the trace rows, by episode
+    :return: one row per episode (``EPISODE_COLUMNS`` without checkpoint/timesteps/train_seconds) and the trace rows,
+        by episode
     """
     if min(n_workers, len(seeds)) > 1 and sys.platform.startswith("linux"):
         return _run_in_workers(model, make_env, seeds, n_envs, n_trace_episodes, deterministic, min(n_workers, len(seeds)))
@@ -363,10 +366,12 @@ class CheckpointEvalCallback(BaseCallback):
 
     def _checkpoint(self, index: int) -> None:
         start = time.perf_counter()
+        # train.py's clock of the training up to here, over every attempt, evaluation excluded (learning curves in time)
+        train_seconds = self.previous_seconds + start - self.train_start - self.previous_eval_seconds - self.eval_seconds
         rows, traces = run_test_episodes(self.model, self.make_eval_env, self.seeds, self.n_eval_envs, self.n_trace_episodes,
                                          deterministic=True, n_workers=self.n_eval_workers)  # fmt: skip
         self.eval_seconds += time.perf_counter() - start
-        stamp = {"checkpoint": index, "timesteps": self.num_timesteps}
+        stamp = {"checkpoint": index, "timesteps": self.num_timesteps, "train_seconds": round(train_seconds, 3)}
         self.rows += [{**stamp, **row} for row in rows]
         self.trace_rows += [{**stamp, **row} for row in traces]
         # Model and buffer first, the state file last: a run killed in between resumes from the previous checkpoint.

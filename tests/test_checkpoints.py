@@ -111,6 +111,8 @@ def test_callback_outputs(tmp_path):
     assert len(metrics) == 12
     assert set(metrics["checkpoint"]) == {1, 2, 3}
     assert metrics.groupby("checkpoint")["seed"].apply(list).map(tuple).nunique() == 1  # same scenarios each time
+    clock = metrics.groupby("checkpoint")["train_seconds"].agg(["min", "max"])
+    assert (clock["min"] == clock["max"]).all() and (clock["min"] > 0).all() and clock["min"].is_monotonic_increasing
     for column in ("return", "is_success", "crashed", *METRIC_KEYS):
         assert column in metrics
     traces = pd.read_csv(tmp_path / "checkpoint_traces.csv")

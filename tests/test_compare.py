@@ -273,8 +273,10 @@ def test_vectorised_probability_of_improvement_is_rliables():
     assert 0 <= low <= point <= high <= 1
 
 
-def fake_compare_run(out: Path, name: str, env: str, seed: int, success: list[float], commanded: list[float] | None):
-    """A finished compare run with one checkpoint; ``commanded=None``: written before that column existed."""
+def fake_compare_run(out: Path, name: str, env: str, seed: int, success: list[float], commanded: list[float] | None,
+                     **columns: list | float):  # fmt: skip
+    """A finished compare run with one checkpoint; ``commanded=None``: written before that column existed; ``columns``
+    adds more (e.g. ``termination_reason``, ``train_seconds``)."""
     run = compare.Run(name, env, seed)
     run_dir = run.log_folder(out) / run.entry.algo / f"{env}_1"
     (run_dir / "checkpoints").mkdir(parents=True)
@@ -286,6 +288,8 @@ def fake_compare_run(out: Path, name: str, env: str, seed: int, success: list[fl
         frame[column] = 1.0
     if commanded is not None:
         frame["commanded"] = commanded
+    for column, values in columns.items():
+        frame[column] = values
     frame.to_csv(run_dir / "checkpoint_metrics.csv", index=False)
 
 
@@ -296,12 +300,48 @@ def test_report_shows_success_over_commanded_episodes(tmp_path):
     fake_compare_run(tmp_path, "td3", "LaneChange-v0", 0, [1.0, 1.0, 1.0, 1.0], None)  # a run from before the column
     report.write_report(tmp_path)
     md = (tmp_path / "report.md").read_text()
-    assert "| success | success (commanded) | collisions |" in md
+    assert "| success [95 % CI] | success (commanded) | collisions [95 % CI] | timeouts [95 % CI] |" in md
     rows = {line.split(" | ")[0].lstrip("| "): line for line in md.splitlines() if line.startswith("| ")}
-    assert "| 75 % | 67 % (6/8) | 0 % |" in rows[compare.ENTRIES["quadq"].label]
-    assert "| 100 % | – | 0 % |" in rows[compare.ENTRIES["td3"].label]
+    # Both seeds alike on every scenario: the bootstrap CI is the point; no termination reasons: no timeout rate.
+    assert "| 75 % [75, 75] | 67 % (6/8) | 0 % [0, 0] | – |" in rows[compare.ENTRIES["quadq"].label]
+    assert "| 100 % [100, 100] | – | 0 % [0, 0] | – |" in rows[compare.ENTRIES["td3"].label]
     results = pd.read_csv(tmp_path / "results.csv")
     quadq = results[results["algo"] == "quadq"].sort_values("seed")
     assert quadq["success_rate_commanded"].tolist() == pytest.approx([2 / 3, 2 / 3])
     assert quadq["commanded_episodes"].tolist() == [3, 3]
     assert results[results["algo"] == "td3"]["commanded_episodes"].isna().all()
+
+
+def test_report_rates_with_cis_performance_profiles_and_curves_in_time(tmp_path, monkeypatch):
+    reasons = {0: ["success", "timeout", "success", "collision"], 1: ["success", "success", "timeout", "timeout"]}
+    for seed, reason in reasons.items():
+        success = [float(r == "success") for r in reason]
+        fake_compare_run(tmp_path, "quadq", "LaneChange-v0", seed, success, success, termination_reason=reason,
+                         train_seconds=120.0 + 60 * seed, crashed=[float(r == "collision") for r in reason])  # fmt: skip
+    fake_compare_run(tmp_path, "td3", "LaneChange-v0", 0, [0.0, 1.0, 1.0, 1.0], None,
+                     termination_reason=["timeout", "success", "success", "success"], train_seconds=300.0)  # fmt: skip
+    figures = {}
+    save = report._save
+    monkeypatch.setattr(report, "_save", lambda fig, path: figures.setdefault(path.name, fig) and save(fig, path))
+    report.write_report(tmp_path)
+    md = (tmp_path / "report.md").read_text()
+    rows = {line.split(" | ")[0].lstrip("| "): line for line in md.splitlines() if line.startswith("| ")}
+    quadq, td3 = rows[compare.ENTRIES["quadq"].label], rows[compare.ENTRIES["td3"].label]
+    # 3 timeouts in 8 episodes; the CI comes from resampling the two seeds within each scenario.
+    cells = quadq.split(" | ")
+    header = next(line for line in md.splitlines() if line.startswith("| algorithm")).split(" | ")
+    timeouts = cells[header.index("timeouts [95 % CI]")]
+    assert timeouts.startswith("38 % [") and timeouts != "38 % [38, 38]"
+    assert cells[header.index("collisions [95 % CI]")].startswith("12 % [0, 25]")
+    assert " | 25 % [25, 25] | " in td3  # one seed: one timeout in four
+    # Performance profiles: one per algorithm, from 1 (every episode above the lowest return) down to 0.
+    assert "figures/LaneChange-v0_profiles.png" in md and (tmp_path / "figures" / "LaneChange-v0_profiles.png").is_file()
+    returns_ax, success_ax = figures["LaneChange-v0_profiles.png"].axes[:2]
+    assert len(returns_ax.lines) == 2 and len(success_ax.lines) == 2
+    ys = returns_ax.lines[0].get_ydata()
+    assert ys[0] >= ys[-1] and ys.min() >= 0.0 and ys.max() <= 1.0
+    # Learning curves against train.py's clock: each algorithm's checkpoint at the mean of its seeds' times.
+    curves = figures["LaneChange-v0_curves.png"].axes
+    minutes = sorted(line.get_xdata()[0] for line in curves[2].lines)
+    assert minutes == pytest.approx([2.5, 5.0])
+    assert pd.read_csv(tmp_path / "results.csv")["train_seconds"].notna().all()

@@ -6,8 +6,9 @@ The comparison report of :mod:`~sb3_quadq.experiments.compare`: ``report.html``,
   ``success_rate_commanded`` over the episodes in which the env's decision module issued its command and their
   number ``commanded_episodes`` (NaN for runs from before the ``commanded`` column).
 - Per env: learning curves (mean test return per checkpoint, 95 % stratified-bootstrap CI over seeds) and success
-  rate curves; the paper's Fig. 6 panels at each algorithm's last checkpoint (first seed); the final-performance
-  table.
+  rate curves, against env steps and against train.py's training clock; rliable's performance profiles of the final
+  returns and of the runs' success rates; the paper's Fig. 6 panels at each algorithm's last checkpoint (first
+  seed); the final-performance table (success, collision and timeout rates with 95 % CIs).
 - Final performance is measured on the last checkpoint's test episodes, which are the same scenarios for every run.
   rliable's score matrix is runs × tasks with the seeds as runs and the test scenarios as tasks: IQM and mean over
   all seed × scenario returns, 95 % CIs by stratified bootstrap (seeds resampled within each scenario), and the
@@ -102,7 +103,8 @@ def collect(out: Path) -> tuple[pd.DataFrame, pd.DataFrame, dict[Run, pd.DataFra
             continue
         for checkpoint, episodes in checkpoints.items():
             row = {"algo": run.name, "env": run.env, "seed": run.seed, "checkpoint": checkpoint,
-                   "timesteps": int(episodes["timesteps"].iloc[0]), **checkpoint_summary(episodes),
+                   "timesteps": int(episodes["timesteps"].iloc[0]), "train_seconds": _train_seconds(episodes),
+                   **checkpoint_summary(episodes),
                    "wall_seconds": info["wall_seconds"], "train_steps_per_s": info["train_steps_per_s"]}  # fmt: skip
             rows.append(row)
         if info["status"] == "done":
@@ -110,13 +112,42 @@ def collect(out: Path) -> tuple[pd.DataFrame, pd.DataFrame, dict[Run, pd.DataFra
     return pd.DataFrame(rows), pd.DataFrame(run_rows), finals
 
 
-def score_matrix(finals: dict[Run, pd.DataFrame], env: str, algo: str) -> np.ndarray | None:
-    """Final test returns, seeds × scenarios (rows in seed order), or ``None`` when no run finished."""
+def _train_seconds(episodes: pd.DataFrame) -> float:
+    """train.py's training clock at the checkpoint (NaN for run folders from before the column)."""
+    return float(episodes["train_seconds"].iloc[0]) if "train_seconds" in episodes else np.nan
+
+
+def _column(episodes: pd.DataFrame, name: str) -> pd.Series:
+    return episodes[name] if name in episodes else pd.Series(np.nan, index=episodes.index)
+
+
+# Per-episode outcome indicators of the final table's rates (NaN where a run folder does not record them).
+OUTCOMES = {
+    "success": lambda episodes: _column(episodes, "is_success").astype(float),
+    "collisions": lambda episodes: _column(episodes, "crashed").astype(float),
+    "timeouts": lambda episodes: _timeouts(episodes),
+}
+
+
+def _timeouts(episodes: pd.DataFrame) -> np.ndarray:
+    """Episodes ended by the time limit; only where the env reports success (a task of ours): elsewhere
+    "truncated" is no failure."""
+    reason = _column(episodes, "termination_reason")
+    return np.where(_column(episodes, "is_success").isna() | reason.isna(), np.nan, reason == "timeout")
+
+
+def score_matrix(finals: dict[Run, pd.DataFrame], env: str, algo: str, column: str = "return") -> np.ndarray | None:
+    """
+    A last-checkpoint quantity, seeds × scenarios (rows in seed order), or ``None`` when no run finished.
+
+    :param column: the test return, or an outcome of :data:`OUTCOMES` (0/1 per episode)
+    """
     runs = sorted((run for run in finals if run.env == env and run.name == algo), key=lambda r: r.seed)
     if not runs:
         return None
     n = min(len(finals[run]) for run in runs)  # the same scenarios: episode i is reset(seed=base + i) in every run
-    return np.stack([finals[run]["return"].to_numpy()[:n] for run in runs])
+    values = [OUTCOMES[column](finals[run]) if column in OUTCOMES else finals[run][column] for run in runs]
+    return np.stack([np.asarray(v, dtype=float)[:n] for v in values])
 
 
 # -- statistics (rliable) --------------------------------------------------------------------------------------------
@@ -203,9 +234,11 @@ def final_table(env: str, results: pd.DataFrame, runs: pd.DataFrame, finals: dic
             estimates = final_estimates(scores)
             row["IQM return [95 % CI]"] = _interval(*estimates["iqm"])
             row["mean return [95 % CI]"] = _interval(*estimates["mean"])
-        row["success"] = _percent(last["success_rate"].mean())
+        rates = {name: score_matrix(finals, env, algo, name) for name in OUTCOMES}
+        row["success [95 % CI]"] = _rate_cell(rates["success"], last["success_rate"].mean())
         row["success (commanded)"] = _commanded_cell(last)
-        row["collisions"] = _percent(last["collision_rate"].mean())
+        row["collisions [95 % CI]"] = _rate_cell(rates["collisions"], last["collision_rate"].mean())
+        row["timeouts [95 % CI]"] = _rate_cell(rates["timeouts"], np.nan)
         row["RMS jerk [m/s³]"] = _number(last["rms_jerk"].mean(), 2)
         row["mean abs. long. / lat. acc. [m/s²]"] = (
             f"{_number(last['mean_abs_long_acc'].mean(), 2)} / {_number(last['mean_abs_lat_acc'].mean(), 2)}"
@@ -227,6 +260,15 @@ def final_table(env: str, results: pd.DataFrame, runs: pd.DataFrame, finals: dic
         row["train steps/s"] = _number(done["train_steps_per_s"].mean(), 0)
         rows.append(row)
     return pd.DataFrame(rows).fillna("–")  # an algorithm with no finished run has no final estimates yet
+
+
+def _rate_cell(indicators: np.ndarray | None, fallback: float) -> str:
+    """A rate over seeds × scenarios with its 95 % stratified-bootstrap CI, ``"75 % [50, 100]"``; the plain mean of
+    unfinished runs' last checkpoints (``fallback``) where no run finished, '–' where neither is known."""
+    if indicators is None or np.isnan(indicators).any():
+        return _percent(fallback)
+    point, low, high = final_estimates(indicators)["mean"]
+    return f"{100 * point:.0f} % [{100 * low:.0f}, {100 * high:.0f}]"
 
 
 def _commanded_cell(last: pd.DataFrame) -> str:
@@ -256,36 +298,96 @@ def _number(value: float, digits: int) -> str:
 
 
 def plot_curves(env: str, results: pd.DataFrame, path: Path) -> Path:
-    """Mean test return and success rate per checkpoint, one line per algorithm, 95 % CI over seeds shaded."""
-    fig, (ax_return, ax_success) = plt.subplots(1, 2, figsize=(13, 4.6))
+    """
+    Mean test return and success rate per checkpoint, one line per algorithm, 95 % CI over seeds shaded: against
+    env steps (sample efficiency) and against train.py's training clock (time efficiency, the evaluation excluded;
+    each checkpoint at the mean over seeds of its time).
+    """
+    fig, axes = plt.subplots(2, 2, figsize=(13, 9.2))
     env_results = results[results["env"] == env]
-    # An env without a success measure (e.g. Pendulum-v1) has a return curve only.
-    panels = [(ax_return, "return_mean", 1.0)]
+    # An env without a success measure (e.g. Pendulum-v1) has return curves only.
+    panels = [(0, "return_mean", 1.0, "mean test return")]
     if env_results["success_rate"].notna().any():
-        panels.append((ax_success, "success_rate", 100.0))
+        panels.append((1, "success_rate", 100.0, "% of test episodes"))
     else:
-        ax_success.text(0.5, 0.5, f"{env} reports no success", ha="center", va="center", transform=ax_success.transAxes)
+        for ax in axes[:, 1]:
+            ax.text(0.5, 0.5, f"{env} reports no success", ha="center", va="center", transform=ax.transAxes)
+    timed = "train_seconds" in env_results and env_results["train_seconds"].notna().any()
+    if not timed:
+        for ax in axes[1]:
+            ax.text(0.5, 0.5, "no training clock in these run folders (made before it was recorded)", ha="center",
+                    va="center", transform=ax.transAxes)  # fmt: skip
     for algo in [name for name in ENTRIES if name in set(env_results["algo"])]:
         rows = env_results[env_results["algo"] == algo]
         # Checkpoints every seed reached, so each point averages the same seeds.
-        table = rows.pivot_table(index="seed", columns="timesteps", values=[column for _, column, _ in panels])
+        table = rows.pivot_table(index="seed", columns="timesteps", values=[column for _, column, _, _ in panels])
         table = table.dropna(axis=1)
         if table.empty:
             continue
         steps = table["return_mean"].columns.to_numpy()
+        minutes = None
+        if timed:
+            clock = rows.pivot_table(index="seed", columns="timesteps", values="train_seconds").reindex(columns=steps)
+            minutes = clock.mean(axis=0).to_numpy() / 60
         label = f"{ENTRIES[algo].label} ({len(table)} seeds)"
-        for ax, column, scale in panels:
+        for col, column, scale, _ in panels:
             mean, low, high = curve_estimates(scale * table[column].to_numpy())
-            (line,) = ax.plot(steps, mean, marker="o", ms=3, label=label)
-            ax.fill_between(steps, low, high, color=line.get_color(), alpha=0.2)
-    ax_return.set(title="Mean test return per checkpoint (95 % CI over seeds)", xlabel="training steps",
-                  ylabel="mean test return")  # fmt: skip
-    ax_success.set(title="Success rate per checkpoint (95 % CI over seeds)", xlabel="training steps",
-                   ylabel="% of test episodes", ylim=(-2, 102))  # fmt: skip
-    for ax in (ax_return, ax_success):
+            for ax, x in ((axes[0, col], steps), (axes[1, col], minutes)):
+                if x is None or np.isnan(x).all():
+                    continue
+                (line,) = ax.plot(x, mean, marker="o", ms=3, label=label)
+                ax.fill_between(x, low, high, color=line.get_color(), alpha=0.2)
+    _label_curves(axes)
+    fig.suptitle(f"{env}: learning curves in env steps and in time")
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def _label_curves(axes: np.ndarray) -> None:
+    for col, what, ylabel in ((0, "Mean test return", "mean test return"), (1, "Success rate", "% of test episodes")):
+        axes[0, col].set(title=f"{what} per checkpoint (95 % CI over seeds)", xlabel="training steps", ylabel=ylabel)
+        axes[1, col].set(title=f"{what} against training wall-clock", xlabel="training wall-clock [min] (train.py)",
+                         ylabel=ylabel)  # fmt: skip
+    for ax in axes[:, 1]:
+        ax.set_ylim(-2, 102)
+    for ax in axes.flat:
         ax.grid(alpha=0.3)
-        ax.legend(fontsize="small")
-    fig.suptitle(f"{env}: learning curves")
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize="small")
+
+
+def plot_profiles(env: str, finals: dict[Run, pd.DataFrame], path: Path, seed: int = 0) -> Path | None:
+    """
+    rliable's performance profiles at the last checkpoint: the fraction of seed × scenario episodes whose test return
+    exceeds τ, and the fraction of runs whose success rate exceeds τ; 95 % stratified-bootstrap CIs shaded.
+    """
+    from rliable import library as rly
+    from rliable import plot_utils
+
+    algos = [name for name in ENTRIES if score_matrix(finals, env, name) is not None]
+    if not algos:
+        return None
+    returns = {ENTRIES[a].label: score_matrix(finals, env, a) for a in algos}
+    successes = {ENTRIES[a].label: score_matrix(finals, env, a, "success") for a in algos}
+    successes = {label: s.mean(axis=1, keepdims=True) for label, s in successes.items() if not np.isnan(s).any()}
+    fig, axes = plt.subplots(1, 2, figsize=(13, 4.6))
+    everything = np.concatenate([r.ravel() for r in returns.values()])
+    profiles = [(axes[0], returns, np.linspace(everything.min(), everything.max(), 101), "test return (τ)",
+                 "fraction of episodes with return > τ")]  # fmt: skip
+    if successes:
+        profiles.append((axes[1], successes, np.linspace(0, 1, 101), "success rate of a run (τ)",
+                         "fraction of runs with success > τ"))  # fmt: skip
+    else:
+        axes[1].text(0.5, 0.5, f"{env} reports no success", ha="center", va="center", transform=axes[1].transAxes)
+    for ax, scores, taus, xlabel, ylabel in profiles:
+        points, intervals = _interval_estimates(rly, scores, lambda x, t=taus: rly.score_distributions(x, t), reps=REPS,
+                                                random_state=np.random.RandomState(seed))  # fmt: skip
+        plot_utils.plot_performance_profiles(points, taus, performance_profile_cis=intervals, ax=ax, xlabel=xlabel,
+                                             ylabel=ylabel, labelsize="medium", ticklabelsize="small")  # fmt: skip
+        ax.legend(ax.lines, list(scores), fontsize="small")  # the lines, not their CI bands
+    axes[0].set_title("Performance profile of the final test returns")
+    axes[1].set_title("Success-rate profile over runs (last checkpoint)")
+    fig.suptitle(f"{env}: performance profiles (rliable; 95 % CI over seeds)")
     fig.tight_layout()
     return _save(fig, path)
 
@@ -379,8 +481,9 @@ def write_report(out: str | Path) -> list[Path]:
         figures = []
         if (results["env"] == env).any():
             figures.append(plot_curves(env, results, out / "figures" / f"{env}_curves.png"))
+        profiles = plot_profiles(env, finals, out / "figures" / f"{env}_profiles.png")
         fig6 = plot_last_checkpoints(env, out, [r for r in all_runs if r in finals], out / "figures" / f"{env}_fig6.png")
-        figures += [fig6] if fig6 is not None else []
+        figures += [figure for figure in (profiles, fig6) if figure is not None]
         written += figures
         sections.append((env, final_table(env, results, runs, finals), [p.relative_to(out) for p in figures]))
     info = provenance(out)
@@ -443,8 +546,12 @@ def render_markdown(sections: list, runs: pd.DataFrame, info: dict[str, Any]) ->
 _STATISTICS_NOTE = (
     "Final performance is the last checkpoint's test episodes. IQM / mean of the test return with 95 % stratified-"
     "bootstrap CIs (rliable; runs = seeds, tasks = the shared test scenarios); P(QuadQ > algo) is rliable's "
-    "probability of improvement over the same scenarios. Success, collisions, RMS jerk, accelerations and completion "
-    "time (successful episodes) are means over seeds of the last checkpoint; success (commanded) counts only the "
+    "probability of improvement over the same scenarios. Success, collision and timeout rates are means over the "
+    "seed × scenario episodes with 95 % stratified-bootstrap CIs (seeds resampled within each scenario); RMS jerk, "
+    "accelerations and completion time (successful episodes) are means over seeds of the last checkpoint; the "
+    "performance profiles are rliable's: the fraction of those episodes whose return exceeds τ, and the fraction of "
+    "runs whose success rate exceeds τ. Curves in time use train.py's clock of the training (evaluation excluded), "
+    "each checkpoint at the mean of its seeds' times. Success (commanded) counts only the "
     "episodes in which the decision module issued its command (all seeds pooled; commanded / all episodes in brackets), "
     "since a lane change without a command is a success for a do-nothing policy; steps to 90 % success is the median over "
     "the seeds that reached it. Learning-curve bands are 95 % bootstrap CIs over seeds."
