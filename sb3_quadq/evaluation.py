@@ -106,11 +106,12 @@ def run_test_episodes(
     :param deterministic: greedy actions
     :param episodes: the episodes' numbers in the rows and traces (default 0, 1, ...: a share of a larger set
         keeps its numbers, and its episodes below ``n_trace_episodes`` are traced)
-    :param n_workers: processes the episodes are shared between (1: this one; ``fork`` is Linux only)
+    :param n_workers: processes the episodes are shared between (1: this one; ``fork`` is Linux only, and a model on
+        a GPU is tested in this process)
     :return: one row per episode (``EPISODE_COLUMNS`` without checkpoint/timesteps/train_seconds) and the trace rows,
         by episode
     """
-    if min(n_workers, len(seeds)) > 1 and sys.platform.startswith("linux"):
+    if min(n_workers, len(seeds)) > 1 and _forkable(model):
         return _run_in_workers(model, make_env, seeds, n_envs, n_trace_episodes, deterministic, min(n_workers, len(seeds)))
     numbers = list(range(len(seeds))) if episodes is None else list(episodes)
     vec_normalize = model.get_vec_normalize_env()
@@ -170,6 +171,13 @@ def run_test_episodes(
 # What the forked workers of run_test_episodes(n_workers > 1) evaluate: set just before the fork, so that they inherit the
 # model and the env factory instead of receiving them pickled (the factory may be a closure).
 _FORKED_EVALUATION: dict[str, Any] | None = None
+
+
+def _forkable(model: BaseAlgorithm) -> bool:
+    """Whether test episodes can go to forked workers: Linux, and a model on the CPU (a forked process cannot use its
+    parent's CUDA context)."""
+    device = getattr(getattr(model, "policy", None), "device", "cpu")  # the reference policies have none
+    return sys.platform.startswith("linux") and str(device).startswith("cpu")
 
 
 def _die_with_parent() -> None:

@@ -86,6 +86,17 @@ def test_test_episodes_shared_between_workers_are_the_same_episodes():
     assert np.allclose([r["return"] for r in rows_one], [r["return"] for r in rows_two], rtol=1e-6)
 
 
+def test_a_model_off_the_cpu_is_tested_in_this_process():
+    """A forked worker cannot use the parent's CUDA context, so a model on a GPU never goes to the workers."""
+    from types import SimpleNamespace
+
+    from sb3_quadq.evaluation import _forkable
+
+    assert _forkable(QuadQ("QuadQPolicy", "RampMerge-v1", seed=0))
+    assert _forkable(ReferencePolicy("pd", gym.make("RampMerge-v1")))
+    assert not _forkable(SimpleNamespace(policy=SimpleNamespace(device="cuda:0")))
+
+
 def _failing_env():
     raise RuntimeError("no test env here")
 
