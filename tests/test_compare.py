@@ -42,7 +42,10 @@ def check_report(out: Path, algos: list[str], n_seeds: int = 2, n_checkpoints: i
         assert f"| {label} | {n_seeds}/{n_seeds} |" in md
         assert f"<td>{label}</td>" in page
     assert "IQM return [95 % CI]" in md and "P(QuadQ > algo)" in md and "Versions: python" in md
-    assert "| success | success (commanded) |" in md
+    assert "| success [95 % CI] | success (commanded) | collisions [95 % CI] | timeouts [95 % CI] |" in md
+    for env in set(results["env"]):  # the learning curves (in steps and in time) and the performance profiles
+        assert (out / "figures" / f"{env}_curves.png").is_file() and (out / "figures" / f"{env}_profiles.png").is_file()
+    assert results["train_seconds"].gt(0).all()
     assert {"success_rate_commanded", "commanded_episodes"} <= set(results.columns)
     assert "http://" not in page and "https://" not in page and "<script" not in page  # opens with no network
     for run in report.discover_runs(out):  # each run folder is a normal train.py log folder
