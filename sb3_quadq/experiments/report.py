@@ -112,21 +112,14 @@ def collect(out: Path) -> tuple[pd.DataFrame, pd.DataFrame, dict[Run, pd.DataFra
     return pd.DataFrame(rows), pd.DataFrame(run_rows), finals
 
 
-def _train_seconds(episodes: pd.DataFrame) -> float:
-    """train.py's training clock at the checkpoint (NaN for run folders from before the column)."""
-    return float(episodes["train_seconds"].iloc[0]) if "train_seconds" in episodes else np.nan
-
-
 def _column(episodes: pd.DataFrame, name: str) -> pd.Series:
+    """A column of a checkpoint's episodes; NaN for run folders from before it was recorded."""
     return episodes[name] if name in episodes else pd.Series(np.nan, index=episodes.index)
 
 
-# Per-episode outcome indicators of the final table's rates (NaN where a run folder does not record them).
-OUTCOMES = {
-    "success": lambda episodes: _column(episodes, "is_success").astype(float),
-    "collisions": lambda episodes: _column(episodes, "crashed").astype(float),
-    "timeouts": lambda episodes: _timeouts(episodes),
-}
+def _train_seconds(episodes: pd.DataFrame) -> float:
+    """train.py's training clock at the checkpoint."""
+    return float(_column(episodes, "train_seconds").iloc[0])
 
 
 def _timeouts(episodes: pd.DataFrame) -> np.ndarray:
@@ -134,6 +127,14 @@ def _timeouts(episodes: pd.DataFrame) -> np.ndarray:
     "truncated" is no failure."""
     reason = _column(episodes, "termination_reason")
     return np.where(_column(episodes, "is_success").isna() | reason.isna(), np.nan, reason == "timeout")
+
+
+# Per-episode outcome indicators of the final table's rates (NaN where a run folder does not record them).
+OUTCOMES = {
+    "success": lambda episodes: _column(episodes, "is_success").astype(float),
+    "collisions": lambda episodes: _column(episodes, "crashed").astype(float),
+    "timeouts": _timeouts,
+}
 
 
 def score_matrix(finals: dict[Run, pd.DataFrame], env: str, algo: str, column: str = "return") -> np.ndarray | None:

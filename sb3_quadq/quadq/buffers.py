@@ -26,13 +26,20 @@ class FlatDictObs(dict):
     def from_flat(cls, flat: th.Tensor, shapes: dict[str, tuple[int, ...]]) -> "FlatDictObs":
         """:param flat: shape (batch, sum of the keys' sizes), the keys' columns in the order of ``shapes``"""
         obs = cls()
-        start = 0
-        for key, shape in shapes.items():
-            size = math.prod(shape)
-            obs[key] = flat[:, start : start + size].view(-1, *shape)
-            start += size
+        for key, (columns, shape) in column_layout(shapes).items():
+            obs[key] = flat[:, columns].view(-1, *shape)
         obs.flat = flat
         return obs
+
+
+def column_layout(shapes: dict[str, tuple[int, ...]]) -> dict[str, tuple[slice, tuple[int, ...]]]:
+    """Each key's columns in the flat array (keys side by side in the order of ``shapes``) and its shape."""
+    layout, start = {}, 0
+    for key, shape in shapes.items():
+        size = math.prod(shape)
+        layout[key] = (slice(start, start + size), shape)
+        start += size
+    return layout
 
 
 def flattens_to_one_array(observation_space: spaces.Space) -> bool:
@@ -84,12 +91,10 @@ class FlatDictReplayBuffer(DictReplayBuffer):
         self.next_observations = self._key_views(self.flat_next_observations)
 
     def _key_views(self, flat: np.ndarray) -> dict[str, np.ndarray]:
-        views, start = {}, 0
-        for key, shape in self.obs_shape.items():
-            size = math.prod(shape)
-            views[key] = flat[:, :, start : start + size].reshape(self.buffer_size, self.n_envs, *shape)
+        views = {}
+        for key, (columns, shape) in column_layout(self.obs_shape).items():
+            views[key] = flat[:, :, columns].reshape(self.buffer_size, self.n_envs, *shape)
             assert np.shares_memory(views[key], flat)
-            start += size
         return views
 
     def __setstate__(self, state: dict[str, Any]) -> None:

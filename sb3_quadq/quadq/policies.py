@@ -8,6 +8,7 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.policies import BaseModel, BasePolicy
+from stable_baselines3.common.preprocessing import get_obs_shape
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, CombinedExtractor, FlattenExtractor, NatureCNN
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from stable_baselines3.common.utils import is_vectorized_observation
@@ -131,7 +132,7 @@ class StackedMLP(nn.Module):
     def forward(self, x: th.Tensor, select: slice | None = None) -> list[th.Tensor]:
         """
         :param x: input, shape (batch, in_dim)
-        :param select: evaluate only these sub-networks (e.g. V alone for the TD target, the μ heads to act)
+        :param select: evaluate only these sub-networks (e.g. V alone for the TD target)
         :return: one output per sub-network evaluated, shape (batch, out_dim)
         """
         layers = self.layers()
@@ -600,8 +601,7 @@ class QuadQPolicy(BasePolicy):
             vectorized = vectorized or is_vectorized_observation(value, space)
             columns.append(value.reshape(-1, math.prod(space.shape)))
         flat = th.as_tensor(np.concatenate(columns, axis=1, dtype=np.float32), device=self.device)
-        shapes = {key: space.shape for key, space in self.observation_space.spaces.items()}  # type: ignore[attr-defined]
-        return FlatDictObs.from_flat(flat, shapes), vectorized
+        return FlatDictObs.from_flat(flat, get_obs_shape(self.observation_space)), vectorized  # type: ignore[arg-type]
 
     def _as_obs_tensor(self, obs: PyTorchObs | np.ndarray | dict[str, np.ndarray]) -> PyTorchObs:
         if isinstance(obs, th.Tensor) or (isinstance(obs, dict) and all(isinstance(v, th.Tensor) for v in obs.values())):
