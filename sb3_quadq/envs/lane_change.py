@@ -55,7 +55,7 @@ from sb3_quadq.envs.observation import VEHICLE_FEATURES, vehicle_slot
 from sb3_quadq.envs.rewards import LANE_CHANGE_WEIGHTS, lane_change_reward
 from sb3_quadq.envs.road import FastRoad, LaneChain
 from sb3_quadq.envs.traffic import KMH
-from sb3_quadq.envs.vehicles import YawAccelerationAction, YawControlledVehicle
+from sb3_quadq.envs.vehicles import YawAccelerationAction
 
 LANE_WIDTH = 4.0
 SPEED_LIMIT = 40.0  # [m/s]: above the 120 km/h desired speeds (lanes clip target speeds to their limit)
@@ -228,7 +228,8 @@ class LaneChangeEnv(DrivingTaskEnv):
         lane = network.get_lane(("a", "b", self.start_lane))
         speed = float(self.np_random.uniform(*self.config["initial_speed_kmh"])) * KMH
         desired = float(self.np_random.uniform(*self.config["desired_speed_kmh"])) * KMH
-        ego = YawControlledVehicle(self.road, lane.position(x0, 0.0), 0.0, speed, desired, self.config["max_yaw_rate"])
+        ego = self.action_type.vehicle_class(self.road, lane.position(x0, 0.0), 0.0, speed, desired,
+                                             self.config["max_yaw_rate"])  # fmt: skip
         self.road.vehicles.insert(0, ego)
         self.road.invalidate()
         self.vehicle = ego
@@ -284,6 +285,7 @@ class LaneChangeEnv(DrivingTaskEnv):
         inside = (
             abs(self.lane_center_y(self.target_lane) - y) <= self.config["success_lateral_tolerance"]
             and abs(self.heading_error()) <= self.config["success_heading_tolerance"]
+            and self._settled_longitudinally()
         )
         if not inside:
             self.settle_start = np.nan
@@ -293,6 +295,10 @@ class LaneChangeEnv(DrivingTaskEnv):
         if self.command != 0 and self.time - self.settle_start >= self.config["settle_time"] - 1e-9:
             self.settled = True
             self.metrics.completion_time = self.settle_start - self.command_time
+
+    def _settled_longitudinally(self) -> bool:
+        """The longitudinal part of "settled" (none here: the IDM drives; ``LaneChangeJoint-v0`` has one)."""
+        return True
 
     # ----------------------------------------------------------------------------------------- road frame
     def _segment(self, vehicle) -> tuple[int, float, float]:
@@ -367,7 +373,7 @@ class LaneChangeEnv(DrivingTaskEnv):
         ego = self.vehicle
         return lane_change_reward(
             lateral_deviation=self._road_position(ego)[1] - self.lane_center_y(self.target_lane),
-            yaw_acceleration=self.action_type.last_action,
+            yaw_acceleration=self.action_type.last_yaw_acceleration,
             yaw_rate=ego.yaw_rate,
             dt=self.dt,
             weights=self.config["reward_weights"],
@@ -409,7 +415,7 @@ class LaneChangeEnv(DrivingTaskEnv):
             lateral,
             -self._relative_heading()[0],
             -ego.yaw_rate,
-            -self.action_type.last_action,
+            -self.action_type.last_yaw_acceleration,
             self.command,
             -(self.lane_center_y(self.target_lane) - y),
             max(self.command_x - x, 0.0) if self.command == 0 else 0.0,

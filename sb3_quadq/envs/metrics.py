@@ -12,7 +12,9 @@ commanded).
 - ``mean_abs_long_acc`` / ``mean_abs_lat_acc`` [m/s²]: mean |longitudinal acceleration| (speed change per
   step) and mean |lateral acceleration| (centripetal, v·ω) over the episode.
 - ``rms_jerk`` [m/s³]: RMS of the step-to-step change of the lateral acceleration (lane change) or of the
-  longitudinal acceleration (ramp merge).
+  longitudinal acceleration (ramp merge): the jerk of the task's controlled axis (the joint tasks: the axis of the
+  task they extend, lateral for the lane change, longitudinal for the merge).
+- ``rms_jerk_lateral`` / ``rms_jerk_longitudinal`` [m/s³]: the same for each axis, in every task.
 - ``peak_yaw_rate`` [rad/s]: max |ω|.
 - ``min_gap`` [m]: smallest bumper-to-bumper gap to a vehicle in the ego's lane or its target lane / gap
   (inf if there never was one).
@@ -31,6 +33,8 @@ METRIC_KEYS = (
     "mean_abs_long_acc",
     "mean_abs_lat_acc",
     "rms_jerk",
+    "rms_jerk_lateral",
+    "rms_jerk_longitudinal",
     "peak_yaw_rate",
     "min_gap",
     "min_ttc",
@@ -66,16 +70,22 @@ class EpisodeMetrics:
         if closing_speed > 1e-6:
             self.min_ttc = min(self.min_ttc, max(gap, 0.0) / closing_speed)
 
+    def rms_jerk(self, accelerations: list[float]) -> float:
+        """RMS of the step-to-step change of ``accelerations`` [m/s³] (0 for fewer than two steps)."""
+        jerks = [(b - a) / self.dt for a, b in pairwise(accelerations)]
+        return float(math.sqrt(sum(j * j for j in jerks) / len(jerks))) if jerks else 0.0
+
     def summary(self) -> dict[str, float]:
         """The metrics under ``METRIC_KEYS``."""
-        acc = self._lat_acc if self.jerk_axis == "lateral" else self._long_acc
-        jerks = [(b - a) / self.dt for a, b in pairwise(acc)]
+        lateral, longitudinal = self.rms_jerk(self._lat_acc), self.rms_jerk(self._long_acc)
         n = max(len(self._long_acc), 1)
         return {
             "completion_time": float(self.completion_time),
             "mean_abs_long_acc": float(sum(abs(a) for a in self._long_acc) / n),
             "mean_abs_lat_acc": float(sum(abs(a) for a in self._lat_acc) / n),
-            "rms_jerk": float(math.sqrt(sum(j * j for j in jerks) / len(jerks))) if jerks else 0.0,
+            "rms_jerk": lateral if self.jerk_axis == "lateral" else longitudinal,
+            "rms_jerk_lateral": lateral,
+            "rms_jerk_longitudinal": longitudinal,
             "peak_yaw_rate": float(self.peak_yaw_rate),
             "min_gap": float(self.min_gap),
             "min_ttc": float(self.min_ttc),

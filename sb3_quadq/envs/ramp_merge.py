@@ -193,7 +193,7 @@ class RampMergeEnv(DrivingTaskEnv):
         self.spawner.populate(self.road, self.np_random)
         ramp = network.get_lane(("j", "k", 0))
         speed = float(self.np_random.uniform(*self.config["initial_speed_kmh"])) * KMH
-        ego = MergingVehicle(self.road, ramp.position(self.config["ego_start"], 0.0), 0.0, speed)
+        ego = self._make_ego(ramp.position(self.config["ego_start"], 0.0), speed)
         self.road.vehicles.insert(0, ego)
         self.road.invalidate()
         self.vehicle = ego
@@ -209,6 +209,9 @@ class RampMergeEnv(DrivingTaskEnv):
         self._select_gap()
         self.gap_reselections = 0
         self._start_episode()
+
+    def _make_ego(self, position: np.ndarray, speed: float) -> MergingVehicle:
+        return MergingVehicle(self.road, position, 0.0, speed)
 
     # ------------------------------------------------------------------------------------------ gap selection
     def _main_lane_vehicles(self) -> list:
@@ -294,14 +297,22 @@ class RampMergeEnv(DrivingTaskEnv):
         if not self.merge_commanded or ego.crashed or self.failure:
             return
         on_main = self.road.line_of.get(tuple(ego.lane_index)) == self.road.line_of[self.main_lane]
-        if on_main and not self.merged and abs(ego.lane.local_coordinates(ego.position)[1]) <= 0.5:
+        if on_main and not self.merged and self._aligned():
             self.merged, self.aligned_time = True, self.time
             self.road.ego_intent = None
         self.failure = self._merge_violation()
         settled = self.time - self.aligned_time >= self.config["settle_time"] - 1e-9
-        self.success = not self.failure and self.merged and settled
+        self.success = not self.failure and self.merged and settled and self._settled_in_lane()
         if self.success:
             self.metrics.completion_time = self.aligned_time
+
+    def _aligned(self) -> bool:
+        """Aligned with the main lane: the ego's centre within 0.5 m of its centre line (called on the main lane)."""
+        return abs(self.vehicle.lane.local_coordinates(self.vehicle.position)[1]) <= 0.5
+
+    def _settled_in_lane(self) -> bool:
+        """Whether the ego is still in the main lane at the end of the window (the lane-centre controller keeps it)."""
+        return True
 
     def _merge_violation(self) -> str:
         """The first safe-merge condition the window breaks this step (``""``: none), see the module docstring."""
@@ -363,7 +374,7 @@ class RampMergeEnv(DrivingTaskEnv):
     def _reward_terms(self) -> dict[str, float]:
         slot = self.slot_distances() if self.config["safety_feature"] == "slot_deviation" else None
         features = ramp_merge_gap_features(self.gap_distances(), slot)
-        return ramp_merge_reward(features, self.action_type.last_action, self.dt, self.config["reward_weights"])
+        return ramp_merge_reward(features, self.action_type.last_acceleration, self.dt, self.config["reward_weights"])
 
     def _termination(self) -> tuple[bool, bool, str]:
         ego = self.vehicle
@@ -387,11 +398,12 @@ class RampMergeEnv(DrivingTaskEnv):
         return float(self.merge_commanded)
 
     # -------------------------------------------------------------------------------------------- observation
-    def observation_vector(self) -> np.ndarray:
+    def _ego_values(self) -> dict[str, float]:
+        """The ego's ``FEATURES`` entries by name, unscaled (a preset's ``FEATURES`` may leave some out)."""
         ego = self.vehicle
         _, lateral = self.road.network.get_lane(ego.target_lane_index).local_coordinates(ego.position)
         on_main = self.road.line_of.get(tuple(ego.lane_index)) == self.road.line_of[self.main_lane]
-        values = {
+        return {
             "speed": ego.speed,
             "long_acc": self._last["long_acc"],
             "lateral": -lateral,
@@ -402,6 +414,9 @@ class RampMergeEnv(DrivingTaskEnv):
             "on_main_lane": float(on_main),
             "to_deadline": 0.0 if self.merge_commanded else min(self.merge_deadline - self.time, 1e3),
         }
+
+    def observation_vector(self) -> np.ndarray:
+        ego, values = self.vehicle, self._ego_values()
         features = [values[name] / scale for name, scale, _ in self.FEATURES[: self.N_EGO_FEATURES]]
         lead, lag = self.gap
         own_front, _ = self.road.neighbour_vehicles(ego, ego.lane_index)

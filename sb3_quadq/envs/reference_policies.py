@@ -9,7 +9,9 @@ wherever a model does (``sb3_quadq.evaluation.run_test_episodes``):
 - ``random``: uniform on the symmetric box [-m, m], m = min(|low|, high) (the asymmetric merge box's midpoint is
   -1 m/s², which stops the ego on the ramp: every untrained actor starts there, but it says nothing of the task);
 - ``pd``: a PD controller on ``control_error`` / ``control_error_rate`` with hand-tuned gains per task;
-- ``pd_noise``: the PD plus Gaussian noise of ``noise_std`` in the action's units (default 1), clipped to the box.
+- ``pd_noise``: the PD plus Gaussian noise of ``noise_std`` in the action's units (default 1), clipped to the box;
+- ``pd_yaw_only`` / ``pd_acceleration_only`` (joint tasks): the PD on one axis, zero on the other; they show that
+  both directions must be controlled.
 
 The PD is computed element by element (no matrix products), so its actions do not depend on the batch size.
 """
@@ -22,31 +24,49 @@ import numpy as np
 from gymnasium import spaces
 
 from sb3_quadq.envs.lane_change import LaneChangeEnv
+from sb3_quadq.envs.lane_change_joint import LaneChangeJointEnv
 from sb3_quadq.envs.ramp_merge import RampMergeEnv
+from sb3_quadq.envs.ramp_merge_joint import RampMergeJointEnv
 
-#: (k_p, k_d) for each control-error channel, (channel 0, channel 1). Lane change: from a pole placement on the
+#: Per action dimension, (k_p, k_d) for each control-error channel. Lane change: from a pole placement on the
 #: linearised lateral dynamics; its second channel is the lateral speed error v·sin(heading error) [m/s], so 0.128 and
 #: 0.24 are the heading gains 3.2 and 6.0 of a controller on the raw heading error [rad] divided by 25 m/s. Ramp
-#: merge: a = 0.1 m⁻¹s⁻²·(position error) + 0.6 s⁻¹·(speed error) in m/s².
-PD_GAINS = {LaneChangeEnv: ((0.36, 0.4), (0.128, 0.24)), RampMergeEnv: ((1.0, 3.0), (0.3, 0.0))}
+#: merge: a = 0.1 m⁻¹s⁻²·(position error) + 0.6 s⁻¹·(speed error) in m/s². The joint tasks: the same lateral and
+#: merge gains on their channels; the joint lane change's speed and headway channels: hand-tuned on seeds 0–19.
+_LATERAL = ((0.36, 0.4), (0.128, 0.24))
+_MERGE = ((1.0, 3.0), (0.3, 0.0))
+_HEADWAY = ((0.5, 0.0), (3.0, 3.0))
+_OFF = ((0.0, 0.0), (0.0, 0.0))
+PD_GAINS = {
+    LaneChangeEnv: (_LATERAL,),
+    RampMergeEnv: (_MERGE,),
+    LaneChangeJointEnv: (_LATERAL + _OFF, _OFF + _HEADWAY),
+    RampMergeJointEnv: (_LATERAL + _OFF, _OFF + _MERGE),
+}
 
 REFERENCE_POLICIES = ("zero", "full_positive", "full_negative", "random", "pd", "pd_noise")
+#: The joint tasks' extra controllers: the PD on the named axis (action 0: yaw, 1: acceleration), zero on the other.
+SINGLE_AXIS_POLICIES = {"pd_yaw_only": 0, "pd_acceleration_only": 1}
+JOINT_REFERENCE_POLICIES = (*REFERENCE_POLICIES, *SINGLE_AXIS_POLICIES)
+
+Gains = tuple[tuple[tuple[float, float], ...], ...]
 
 
-def pd_gains(env: Any) -> tuple[tuple[float, float], tuple[float, float]]:
-    """The scripted PD's gains for ``env`` (a gymnasium env or its unwrapped task env)."""
-    for env_class, gains in PD_GAINS.items():
-        if isinstance(getattr(env, "unwrapped", env), env_class):
-            return gains
-    raise ValueError(f"No scripted PD gains for {type(getattr(env, 'unwrapped', env)).__name__}; known: "
-                     f"{[c.__name__ for c in PD_GAINS]}")  # fmt: skip
+def pd_gains(env: Any) -> Gains:
+    """The scripted PD's gains for ``env`` (a gymnasium env or its unwrapped task env): per action, (k_p, k_d) per
+    channel. The env's own class first, then its bases (a joint task is a subclass of its single-direction one)."""
+    task_class = type(getattr(env, "unwrapped", env))
+    for env_class in task_class.__mro__:
+        if env_class in PD_GAINS:
+            return PD_GAINS[env_class]
+    raise ValueError(f"No scripted PD gains for {task_class.__name__}; known: {[c.__name__ for c in PD_GAINS]}")
 
 
-def pd_action(obs: dict[str, np.ndarray], gains: tuple[tuple[float, float], tuple[float, float]]) -> np.ndarray:
-    """Σ_i k_p,i Δs_i + k_d,i Δs'_i for one observation (shape (1,)) or a batch (shape (n, 1))."""
+def pd_action(obs: dict[str, np.ndarray], gains: Gains) -> np.ndarray:
+    """a_j = Σ_i k_p,ji Δs_i + k_d,ji Δs'_i for one observation (shape (n_actions,)) or a batch (shape (n, n_actions))."""
     error, rate = np.asarray(obs["control_error"]), np.asarray(obs["control_error_rate"])
-    action = sum(kp * error[..., i] + kd * rate[..., i] for i, (kp, kd) in enumerate(gains))
-    return np.asarray(action, dtype=np.float32)[..., None]
+    actions = [sum(kp * error[..., i] + kd * rate[..., i] for i, (kp, kd) in enumerate(row)) for row in gains]
+    return np.stack(actions, axis=-1).astype(np.float32)
 
 
 class ReferencePolicy:
@@ -59,12 +79,15 @@ class ReferencePolicy:
     """
 
     def __init__(self, name: str, env: Any, noise_std: float = 1.0, seed: int = 0) -> None:
-        if name not in REFERENCE_POLICIES:
-            raise ValueError(f"Unknown reference policy {name!r}; allowed: {list(REFERENCE_POLICIES)}")
-        if not isinstance(env.action_space, spaces.Box) or env.action_space.shape != (1,):
-            raise ValueError(f"Reference policies need a Box action space of shape (1,), got {env.action_space}")
+        if name not in JOINT_REFERENCE_POLICIES:
+            raise ValueError(f"Unknown reference policy {name!r}; allowed: {list(JOINT_REFERENCE_POLICIES)}")
+        if not isinstance(env.action_space, spaces.Box) or len(env.action_space.shape) != 1:
+            raise ValueError(f"Reference policies need a one-dimensional Box action space, got {env.action_space}")
+        if name in SINGLE_AXIS_POLICIES and env.action_space.shape != (2,):
+            raise ValueError(f"Reference policy {name!r} is for the joint tasks (actions [yaw acceleration, "
+                             f"acceleration]), got the action space {env.action_space}")  # fmt: skip
         self.name = name
-        self.low, self.high = float(env.action_space.low[0]), float(env.action_space.high[0])
+        self.low, self.high = env.action_space.low.astype(np.float32), env.action_space.high.astype(np.float32)
         self.gains = pd_gains(env) if name.startswith("pd") else None
         self.noise_std = noise_std
         self.rng = np.random.default_rng(seed)
@@ -73,22 +96,24 @@ class ReferencePolicy:
                 deterministic: bool = True) -> tuple[np.ndarray, None]:  # fmt: skip
         """Actions for a batch of observations (``deterministic`` is ignored: ``random`` and ``pd_noise`` are random).
 
-        :return: actions of shape (n, 1) and ``None`` (no recurrent state)
+        :return: actions of shape (n, n_actions) and ``None`` (no recurrent state)
         """
-        n = len(observation["control_error"])
+        shape = (len(observation["control_error"]), len(self.low))
         if self.name == "zero":
-            action = np.zeros((n, 1), dtype=np.float32)
+            action = np.zeros(shape, dtype=np.float32)
         elif self.name == "full_positive":
-            action = np.full((n, 1), self.high, dtype=np.float32)
+            action = np.broadcast_to(self.high, shape).copy()
         elif self.name == "full_negative":
-            action = np.full((n, 1), self.low, dtype=np.float32)
+            action = np.broadcast_to(self.low, shape).copy()
         elif self.name == "random":
-            bound = min(-self.low, self.high)
-            action = self.rng.uniform(-bound, bound, size=(n, 1)).astype(np.float32)
+            bound = np.minimum(-self.low, self.high)
+            action = self.rng.uniform(-bound, bound, size=shape).astype(np.float32)
         else:
             action = pd_action(observation, self.gains)
+            if self.name in SINGLE_AXIS_POLICIES:
+                action[:, 1 - SINGLE_AXIS_POLICIES[self.name]] = 0.0
             if self.name == "pd_noise":
-                action = action + self.rng.normal(0.0, self.noise_std, size=(n, 1)).astype(np.float32)
+                action = action + self.rng.normal(0.0, self.noise_std, size=shape).astype(np.float32)
         return np.clip(action, self.low, self.high), None
 
     def get_vec_normalize_env(self) -> None:

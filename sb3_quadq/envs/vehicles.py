@@ -6,6 +6,8 @@
 - Ramp merge (paper §4.2): the action is the longitudinal acceleration a_lg [m/s²] in [-4.5, 2.5]; lateral
   control follows the centre of the target lane (highway-env's ``steering_control``), which the env switches
   to the main lane when the gap-selection module allows the merge.
+- Joint tasks (the paper's §6 future work): the action is ``[a_lt, a_lg]``, the yaw acceleration of the lane change
+  and the longitudinal acceleration of the merge, each with its single-direction bounds; both are the agent's.
 
 Actions outside the bounds are clipped; an action containing NaN raises ``ValueError``. ``road.act()`` calls
 ``act()`` without argument every frame, so both egos store the RL command and recompute only what is theirs.
@@ -140,6 +142,23 @@ class YawControlledVehicle(FastLaneMixin, Vehicle):
         super().step(dt)
 
 
+class JointControlledVehicle(YawControlledVehicle):
+    """Ego of the joint tasks: yaw acceleration and longitudinal acceleration both from the agent.
+
+    It keeps the adapted IDM of :class:`YawControlledVehicle` only for the decision module's question "what would
+    the ego have to brake behind that vehicle" (``idm_acceleration_behind``); it does not drive with it.
+    """
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.commanded_acceleration = 0.0
+
+    def act(self, action: dict | None = None) -> None:
+        """Both commands are the agent's, stored by :class:`JointAccelerationAction`."""
+        if not self.crashed:
+            self.action["acceleration"] = self.commanded_acceleration
+
+
 class MergingVehicle(FastLaneMixin, ScalarSteeringMixin, ControlledVehicle):
     """Ramp-merge ego: longitudinal acceleration from the agent, lane-centre following laterally.
 
@@ -169,23 +188,27 @@ class MergingVehicle(FastLaneMixin, ScalarSteeringMixin, ControlledVehicle):
         super().step(dt)
 
 
-def validate_action(action: np.ndarray | float, low: float, high: float) -> float:
-    """Scalar physical action from ``action``: NaN raises, out-of-range values are clipped.
+def validate_action(action: np.ndarray | float, low: float | np.ndarray, high: float | np.ndarray) -> float | np.ndarray:
+    """Physical action from ``action``: NaN raises, out-of-range values are clipped.
 
-    :param action: a scalar or a one-element array
-    :param low: lower bound
+    :param action: a scalar or a one-element array (scalar bounds), or an array of the bounds' size
+    :param low: lower bound (a number, or one per action entry)
     :param high: upper bound
-    :return: the clipped action
+    :return: the clipped action: a float for scalar bounds, else a float64 array of the bounds' shape
     """
     raw = np.asarray(action)
     if raw.dtype.kind not in "iuf":  # a string, None or an object would be converted, or read as NaN
         raise ValueError(f"Action must be a number or a numeric array, got {action!r}")
     value = raw.astype(np.float64).reshape(-1)
-    if value.size != 1:
-        raise ValueError(f"Expected one action value, got shape {np.shape(action)}")
-    if not np.isfinite(value[0]):
-        raise ValueError(f"Action must be finite, got {value[0]}")
-    return float(np.clip(value[0], low, high))
+    size = np.size(low)
+    if value.size != size:
+        raise ValueError(f"Expected {'one action value' if size == 1 else f'{size} action values'}, "
+                         f"got shape {np.shape(action)}")  # fmt: skip
+    if not np.isfinite(value).all():
+        raise ValueError(f"Action must be finite, got {value.tolist() if size > 1 else value[0]}")
+    if np.ndim(low) == 0:
+        return float(np.clip(value[0], low, high))
+    return np.clip(value, low, high)
 
 
 class YawAccelerationAction(ActionType):
@@ -208,6 +231,11 @@ class YawAccelerationAction(ActionType):
     @property
     def vehicle_class(self) -> type:
         return YawControlledVehicle
+
+    @property
+    def last_yaw_acceleration(self) -> float:
+        """a_lt of the last step, clipped [rad/s²]."""
+        return self.last_action
 
     def act(self, action: np.ndarray | float) -> None:
         self.last_action = validate_action(action, self.low, self.high)
@@ -234,6 +262,52 @@ class LongitudinalAccelerationAction(ActionType):
     def vehicle_class(self) -> type:
         return MergingVehicle
 
+    @property
+    def last_acceleration(self) -> float:
+        """a_lg of the last step, clipped [m/s²]."""
+        return self.last_action
+
     def act(self, action: np.ndarray | float) -> None:
         self.last_action = validate_action(action, self.low, self.high)
         self.controlled_vehicle.commanded_acceleration = self.last_action
+
+
+class JointAccelerationAction(ActionType):
+    """``[a_lt, a_lg]``: yaw acceleration in [-max_yaw_acceleration, max_yaw_acceleration] rad/s² and longitudinal
+    acceleration in [low, high] m/s² (``Box`` of shape (2,)); the yaw rate it integrates to is bounded.
+
+    :param env: the env
+    :param max_yaw_acceleration: symmetric bound of a_lt [rad/s²]
+    :param max_yaw_rate: bound of the integrated yaw rate [rad/s]
+    :param acceleration_range: [low, high] of a_lg [m/s²]
+    """
+
+    def __init__(self, env, max_yaw_acceleration: float = 1.0, max_yaw_rate: float = 0.5,
+                 acceleration_range: tuple[float, float] = (-4.5, 2.5), **kwargs) -> None:  # fmt: skip
+        super().__init__(env)
+        self.low = np.array([-max_yaw_acceleration, acceleration_range[0]])
+        self.high = np.array([max_yaw_acceleration, acceleration_range[1]])
+        self.max_yaw_rate = max_yaw_rate
+        self.last_action = np.zeros(2)
+
+    def space(self) -> spaces.Box:
+        return spaces.Box(self.low.astype(np.float32), self.high.astype(np.float32), dtype=np.float32)
+
+    @property
+    def vehicle_class(self) -> type:
+        return JointControlledVehicle
+
+    @property
+    def last_yaw_acceleration(self) -> float:
+        """a_lt of the last step, clipped [rad/s²]."""
+        return float(self.last_action[0])
+
+    @property
+    def last_acceleration(self) -> float:
+        """a_lg of the last step, clipped [m/s²]."""
+        return float(self.last_action[1])
+
+    def act(self, action: np.ndarray) -> None:
+        self.last_action = validate_action(action, self.low, self.high)
+        self.controlled_vehicle.yaw_acceleration = float(self.last_action[0])
+        self.controlled_vehicle.commanded_acceleration = float(self.last_action[1])

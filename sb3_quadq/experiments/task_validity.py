@@ -23,7 +23,7 @@ import numpy as np
 import pandas as pd
 
 import sb3_quadq  # noqa: F401  (registers the envs)
-from sb3_quadq.envs.reference_policies import REFERENCE_POLICIES, ReferencePolicy
+from sb3_quadq.envs.reference_policies import JOINT_REFERENCE_POLICIES, REFERENCE_POLICIES, ReferencePolicy
 from sb3_quadq.evaluation import run_test_episodes
 from sb3_quadq.experiments.results import commanded_cell, markdown
 from sb3_quadq.run_folder import commanded_success
@@ -84,14 +84,19 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--env", required=True, help="env id, e.g. RampMerge-v1")
     parser.add_argument("--episodes", type=int, default=100, help="scenarios per policy (default 100)")
-    parser.add_argument("--policies", nargs="+", default=list(REFERENCE_POLICIES), choices=REFERENCE_POLICIES)
+    parser.add_argument("--policies", nargs="+", default=None, choices=JOINT_REFERENCE_POLICIES,
+                        help="default: every controller that applies (the joint tasks add the single-axis PDs)")
     parser.add_argument("--noise-std", type=float, default=1.0, help="pd_noise's noise in the action's units")
     parser.add_argument("--csv", default=None, help="also write the per-episode rows here")
     args = parser.parse_args(argv)
     if args.episodes < 1:
         parser.error(f"--episodes must be >= 1, got {args.episodes}")
     start = time.time()
-    episodes = evaluate_reference_policies(args.env, args.episodes, args.policies, args.noise_std)
+    policies = args.policies
+    if policies is None:
+        joint = gym.make(args.env).action_space.shape == (2,)
+        policies = JOINT_REFERENCE_POLICIES if joint else REFERENCE_POLICIES
+    episodes = evaluate_reference_policies(args.env, args.episodes, policies, args.noise_std)
     if args.csv:
         episodes.to_csv(args.csv, index=False)
     print(validity_table(episodes))

@@ -157,9 +157,9 @@ class QuadraticQNetwork(BaseModel):
     failure of NAF implementations that use ``exp`` does not arise from the parameterisation.
 
     The action network μ is either the paper's PID network (three MLPs for a_max, β_sen, T_trs, combined by eq. 6-7)
-    or a plain MLP with a tanh output (NAF, Gu et al. 2016). Both keep μ inside the box, so V(s') really is the max.
-    For more than one action dimension with ``m_structure="full"``, μ inside the box is not the box-constrained argmax
-    of Q when the unconstrained one lies outside; ``m_structure="diagonal"`` makes the two coincide.
+    or a plain MLP with a tanh output (NAF, Gu et al. 2016). Both keep μ inside the box, and with M negative definite μ
+    is Q's unconstrained maximiser, so Q(s, μ) = V(s) is also the maximum over the box, for any number of action
+    dimensions and a full M (whose off-diagonal terms couple, e.g., steering and speed): V(s') really is the max.
 
     :param observation_space: Observation space
     :param action_space: Action space (Box)
@@ -173,8 +173,9 @@ class QuadraticQNetwork(BaseModel):
     :param m_structure: ``"full"`` (lower-triangular L) or ``"diagonal"``
     :param m_diag_min: Lower bound of L's diagonal, so that M stays strictly negative definite
     :param pid_t_trs_min: Lower bound of the transition time T_trs (keeps eq. 6 away from division by zero)
-    :param pid_error_to_action: (n_actions, n_errors) map of error channels to action dimensions; ``None`` sums all
-        channels into the single action when there is one, or pairs channel i with action i when the counts match
+    :param pid_error_to_action: (n_actions, n_errors) map of error channels to action dimensions; ``None``: consecutive
+        blocks of n_errors / n_actions channels per action, in order (all channels into a single action; channel i to
+        action i when the counts match; the joint driving tasks' two lateral then two longitudinal channels)
     :param mu_preactivation_bound: Bound b on the raw μ outputs (a_max and the MLP's tanh input: |x| ≤ b; β_sen and
         T_trs: x ≥ −b) enforced by the penalty ``mu_bound_penalty``; ``None`` disables it
     :param normalize_images: Whether to normalize images or not, dividing by 255.0
@@ -257,13 +258,14 @@ class QuadraticQNetwork(BaseModel):
                     f"got {tuple(result.shape)}"
                 )
             return result
-        if self.action_dim == 1:
-            return th.ones(1, n_errors)
-        if self.action_dim == n_errors:
-            return th.eye(n_errors)
+        if n_errors % self.action_dim == 0:
+            # Consecutive blocks, in action order: one action takes every channel, n actions and n channels pair up,
+            # and the joint tasks' [lateral, lateral, longitudinal, longitudinal] feed [yaw, acceleration].
+            return th.repeat_interleave(th.eye(self.action_dim), n_errors // self.action_dim, dim=1)
         raise ValueError(
             f"The PID action network cannot map {n_errors} control-error channels onto {self.action_dim} action "
-            "dimensions by itself: pass policy_kwargs=dict(pid_error_to_action=...) with an (n_actions, n_errors) matrix"
+            "dimensions by itself (the default needs a whole number of channels per action): pass "
+            "policy_kwargs=dict(pid_error_to_action=...) with an (n_actions, n_errors) matrix"
         )
 
     def _register_action_zero(self, action_space: spaces.Box) -> None:
