@@ -50,3 +50,22 @@ LaneChange-v0:
   target_update_interval: 1000
   pretrain_steps: 1000
   exploration_noise_std: 0.1
+
+# The joint tasks (both directions learned): the paper's §5.2 settings of the task each one extends, for the record
+# (gamma 0.95 fails the lane change, see quadq_tuned.yml); the budgets of quadq_tuned.yml.
+LaneChangeJoint-v0:
+  n_timesteps: 200000
+  policy: 'QuadQPolicy'
+  learning_rate: !!float 5e-4
+  buffer_size: 2000
+  learning_starts: 100
+  batch_size: 64
+  gamma: 0.95
+  tau: 1.0
+  target_update_interval: 1000
+  pretrain_steps: 1000
+  exploration_noise_std: 0.1
+
+RampMergeJoint-v0:
+  <<: *ramp_merge
+  n_timesteps: 300000

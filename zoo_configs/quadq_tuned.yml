@@ -63,3 +63,23 @@ RampMerge-v0:
   <<: *ramp_merge
   n_timesteps: 400000
   learning_rate: !!float 1e-3  # the constant rate of the results above
+
+# The joint tasks (both directions learned, issue 17): the tuned settings of the task each one extends (gamma 0.99,
+# buffer 100000, the rate decayed linearly over the run); budgets 200k (lane change) and 300k (merge) steps, chosen
+# before any run as about 1.25x and 0.6x of what the single-direction tasks needed (docs/results/joint has the runs).
+LaneChangeJoint-v0:
+  n_timesteps: 200000
+  policy: 'QuadQPolicy'
+  learning_rate: lin_5e-4
+  buffer_size: 100000
+  learning_starts: 100
+  batch_size: 64
+  gamma: 0.99
+  tau: 1.0
+  target_update_interval: 1000
+  pretrain_steps: 1000
+  exploration_noise_std: 0.1
+
+RampMergeJoint-v0:
+  <<: *ramp_merge
+  n_timesteps: 300000

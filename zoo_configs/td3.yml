@@ -49,3 +49,34 @@ LaneChange-v0:
   noise_type: 'normal'
   noise_std: 0.1
   policy_kwargs: "dict(net_arch=[256, 256])"
+
+# The joint tasks (both directions learned): the settings above, with gamma 0.99 as QuadQ's config of these
+# tasks (zoo_configs/quadq_tuned.yml; at 0.95 not changing lanes has the better discounted return) and its
+# budgets, so that every algorithm gets the same discount and the same number of steps.
+LaneChangeJoint-v0:
+  n_timesteps: 200000
+  policy: 'MultiInputPolicy'
+  learning_rate: !!float 1e-3
+  buffer_size: 200000
+  learning_starts: 5000
+  batch_size: 256
+  gamma: 0.99
+  train_freq: 1
+  gradient_steps: 1
+  noise_type: 'normal'
+  noise_std: 0.1
+  policy_kwargs: "dict(net_arch=[256, 256])"
+
+RampMergeJoint-v0:
+  n_timesteps: 300000
+  policy: 'MultiInputPolicy'
+  learning_rate: !!float 1e-3
+  buffer_size: 200000
+  learning_starts: 5000
+  batch_size: 256
+  gamma: 0.99
+  train_freq: 1
+  gradient_steps: 1
+  noise_type: 'normal'
+  noise_std: 0.1
+  policy_kwargs: "dict(net_arch=[256, 256])"
