@@ -5,7 +5,8 @@ The paper's figures for one training run: ``python -m sb3_quadq.plots LOGDIR [--
 - ``fig5_checkpoints.png``: mean test return ± one standard deviation, success and collision rate per checkpoint
   (paper Fig. 5);
 - ``fig6_first_last.png``: at the first and the last checkpoint, lane-change trajectories (lateral position vs
-  distance; left changes blue, right changes red) or ramp-merge acceleration profiles (paper Fig. 6).
+  distance; left changes blue, right changes red) or ramp-merge acceleration profiles (paper Fig. 6); for the joint
+  tasks both, the trajectory above the longitudinal acceleration, against the distance travelled.
 
 ``LOGDIR`` is a run folder of ``train.py`` (holding ``checkpoint_metrics.csv`` and ``checkpoint_traces.csv``). The
 Fig. 6 drawing of each task is in :data:`FIG6`, keyed by the env class's ``TASK``. What a folder lacks (a run without
@@ -126,6 +127,46 @@ def plot_ramp_merge(traces: pd.DataFrame, ax: plt.Axes, title: str) -> None:
     ax.legend(fontsize="x-small", ncol=2)
 
 
+def _episode_colors(traces: pd.DataFrame, by_command: bool) -> dict:
+    """Each episode's colour: by the lane-change direction, or one colour per episode."""
+    if not by_command:
+        return {episode: f"C{k % 10}" for k, episode in enumerate(traces["episode"].unique())}
+    colors = {}
+    for episode_id, episode in traces.groupby("episode"):
+        commands = episode["command"][episode["command"] != 0]
+        colors[episode_id] = {1.0: "tab:blue", -1.0: "tab:red"}.get(commands.iloc[0] if len(commands) else 0, "tab:gray")
+    return colors
+
+
+def _plot_joint(traces: pd.DataFrame, ax: plt.Axes, title: str, lane_change: bool) -> None:
+    """Both directions of a joint task on one panel: the trajectory, and below it the longitudinal acceleration."""
+    from mpl_toolkits.axes_grid1 import make_axes_locatable
+
+    colors = _episode_colors(traces, by_command=lane_change)
+    below = make_axes_locatable(ax).append_axes("bottom", size="80%", pad=0.35, sharex=ax)
+    for episode_id, episode in traces.groupby("episode"):
+        ax.plot(episode["ego_x"], episode["ego_lateral"], color=colors[episode_id], lw=1, label=f"episode {episode_id}")
+        below.plot(episode["ego_x"], episode["ego_long_acc"], color=colors[episode_id], lw=1)
+    if lane_change:
+        for name, color in (("left change", "tab:blue"), ("right change", "tab:red"), ("no command", "tab:gray")):
+            ax.plot([], [], color=color, label=name)
+        handles = ax.lines[-3:]
+        ax.legend(handles=handles, loc="upper left", fontsize="x-small")
+    else:
+        ax.legend(fontsize="x-small", ncol=2)
+    ax.set(title=title, ylabel="lateral position [m] (left +)")
+    ax.tick_params(labelbottom=False)
+    below.set(xlabel="longitudinal position [m]", ylabel="long. acceleration [m/s²]")
+
+
+def plot_lane_change_joint(traces: pd.DataFrame, ax: plt.Axes, title: str) -> None:
+    _plot_joint(traces, ax, title, lane_change=True)
+
+
+def plot_ramp_merge_joint(traces: pd.DataFrame, ax: plt.Axes, title: str) -> None:
+    _plot_joint(traces, ax, title, lane_change=False)
+
+
 @dataclass(frozen=True)
 class TaskFigure:
     """The paper's Fig. 6 for one task: how a checkpoint's test episodes are drawn on one panel.
@@ -134,17 +175,25 @@ class TaskFigure:
     :param what: what the panels show
     :param same_scale: give every panel the same y range (trajectories compared for smoothness)
     :param one_legend: every panel shows the same episodes: a legend on the first only
+    :param height: height of a panel [in] (the joint tasks' panels hold two plots)
     """
 
     draw: Callable[[pd.DataFrame, plt.Axes, str], None]
     what: str
     same_scale: bool
     one_legend: bool
+    height: float = 4.2
 
 
 FIG6 = {
     "lane_change": TaskFigure(plot_lane_change, "lane-change trajectories", same_scale=True, one_legend=False),
     "ramp_merge": TaskFigure(plot_ramp_merge, "ramp-merge acceleration profiles", same_scale=False, one_legend=True),
+    "lane_change_joint": TaskFigure(
+        plot_lane_change_joint, "lane changes and accelerations", same_scale=True, one_legend=False, height=7.0
+    ),
+    "ramp_merge_joint": TaskFigure(
+        plot_ramp_merge_joint, "merges and accelerations", same_scale=False, one_legend=True, height=7.0
+    ),
 }
 
 
@@ -206,7 +255,8 @@ def write_figures(log_dir: str | Path, env_id: str | None = None, notes: list[st
 
     traces = run.traces()
     if not traces.empty:
-        fig, axes = plt.subplots(1, 2, figsize=(12, 4.2), sharex=True)
+        figure = task_figure(env_id)
+        fig, axes = plt.subplots(1, 2, figsize=(12, figure.height if figure else 4.2), sharex=True)
         if plot_first_last(traces, env_id, axes):
             fig.suptitle(f"{env_id}: first vs last checkpoint (Fig. 6)")
             fig.tight_layout()

@@ -1,7 +1,12 @@
 """Tests of the joint tasks (issue 17): LaneChangeJoint-v0 and RampMergeJoint-v0, both directions learned."""
 
+import subprocess
+import sys
+from pathlib import Path
+
 import gymnasium as gym
 import numpy as np
+import pandas as pd
 import pytest
 import torch as th
 from gymnasium.utils.env_checker import check_env as gym_check_env
@@ -9,6 +14,7 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 from stable_baselines3.common.utils import ConstantSchedule
 
 import sb3_quadq  # noqa: F401  (registers the envs)
+from sb3_quadq import plots
 from sb3_quadq.envs import METRIC_KEYS, LaneChangeJointEnv, RampMergeJointEnv
 from sb3_quadq.envs.reference_policies import PD_GAINS, ReferencePolicy, pd_action
 from sb3_quadq.envs.rewards import (
@@ -297,3 +303,23 @@ def test_joint_classes_extend_the_single_direction_tasks():
     assert issubclass(LaneChangeJointEnv, LaneChangeEnv) and issubclass(RampMergeJointEnv, RampMergeEnv)
     assert LaneChangeJointEnv.FEATURES[: len(LaneChangeEnv.FEATURES)] == LaneChangeEnv.FEATURES
     assert set(RampMergeEnv.FEATURES) <= set(RampMergeJointEnv.FEATURES)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("algo", "conf"), [("quadq", "quadq_tuned.yml"), ("sac", "sac.yml")])
+@pytest.mark.parametrize("env_id", JOINT_IDS)
+def test_train_py_on_joint_task(tmp_path, algo, conf, env_id):
+    """The committed zoo configs train on the joint tasks through train.py; the run folder has both axes' metrics and
+    the joint Fig. 6 (trajectories above accelerations)."""
+    root = Path(__file__).resolve().parents[1]
+    tiny = ["--n-checkpoints", "2", "--checkpoint-episodes", "2", "--checkpoint-envs", "2"]
+    command = [sys.executable, str(root / "train.py"), "--algo", algo, "--env", env_id, "--conf-file",
+               str(root / "zoo_configs" / conf), "-n", "300", "-f", str(tmp_path), "--seed", "0", "-params",
+               "learning_starts:100", *tiny]  # fmt: skip
+    result = subprocess.run(command, capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stderr[-3000:]
+    folder = tmp_path / algo / f"{env_id}_1"
+    metrics = pd.read_csv(folder / "checkpoint_metrics.csv")
+    assert len(metrics) == 4 and {"rms_jerk_lateral", "rms_jerk_longitudinal", "min_gap", "min_ttc"} <= set(metrics)
+    assert (folder / "fig6_first_last.png").stat().st_size > 10_000
+    assert plots.task_figure(env_id).height > 4.2  # two plots per panel

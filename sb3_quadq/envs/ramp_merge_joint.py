@@ -124,8 +124,8 @@ class RampMergeJointEnv(RampMergeEnv):
         ego = self.vehicle
         if not self.merge_commanded:
             return abs(self._lane_frame()[0]) > LANE_WIDTH / 2
-        right_edge = self.config["lanes_count"] * LANE_WIDTH if ego.position[0] < self.lane_end_x else self.main_lane[2] * LANE_WIDTH
-        return not -LANE_WIDTH / 2 <= ego.position[1] <= right_edge + LANE_WIDTH / 2
+        rightmost = self.config["lanes_count"] if ego.position[0] < self.lane_end_x else self.main_lane[2]  # lane ids
+        return not -LANE_WIDTH / 2 <= ego.position[1] <= (rightmost + 0.5) * LANE_WIDTH
 
     def _termination(self) -> tuple[bool, bool, str]:
         if not self.vehicle.crashed and self._offroad():

@@ -409,7 +409,8 @@ def plot_last_checkpoints(env: str, out: Path, runs: list[Run], path: Path) -> P
         return None
     n_cols = min(3, len(panels))
     n_rows = -(-len(panels) // n_cols)
-    fig, axes = plt.subplots(n_rows, n_cols, figsize=(6.2 * n_cols, 4.4 * n_rows), squeeze=False, sharey=True)
+    fig, axes = plt.subplots(n_rows, n_cols, figsize=(6.2 * n_cols, (figure.height + 0.2) * n_rows), squeeze=False,
+                             sharey=True)  # fmt: skip
     for i, (ax, (run, traces)) in enumerate(zip(axes.flat, panels, strict=False)):
         figure.draw(traces, ax, f"{ENTRIES[run.name].label}, seed {run.seed}, {int(traces['timesteps'].iloc[0]):,} steps")
         if i and figure.one_legend:  # the same test episodes in every panel: one legend says which colour is which
