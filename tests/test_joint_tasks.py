@@ -112,12 +112,18 @@ def test_scripted_pd_on_both_axes_solves_the_task_and_one_axis_does_not(env_id):
     """The evaluation's first scenarios (docs/environments.md has the 100-scenario table)."""
     env = gym.make(env_id)
     seeds = [SCENARIO_SEED + i for i in range(10)]
-    outcome = {name: [run_episode(env, reference(name, env), s)[1][-1]["is_success"] for s in seeds]
-               for name in ("pd", "zero", "random", "pd_yaw_only", "pd_acceleration_only")}  # fmt: skip
+    names = ("pd", "zero", "full_positive", "random", "pd_yaw_only", "pd_acceleration_only")
+    outcome, returns = {}, {}
+    for name in names:
+        ends = [run_episode(env, reference(name, env), s)[1] for s in seeds]
+        outcome[name] = [infos[-1]["is_success"] for infos in ends]
+        returns[name] = np.mean([sum(sum(info["rewards"].values()) for info in infos[1:]) for infos in ends])
     assert sum(outcome["pd"]) >= 9, outcome
-    for name in ("zero", "random", "pd_acceleration_only"):
+    for name in ("zero", "full_positive", "random", "pd_acceleration_only"):
         assert sum(outcome[name]) <= 1, (name, outcome)
     assert sum(outcome["pd_yaw_only"]) <= 6, outcome
+    # No way out pays: ending the episode early (off the road, a collision) returns less than solving the task.
+    assert returns["pd"] == max(returns.values()), returns
 
 
 def test_single_axis_references_zero_the_other_axis():

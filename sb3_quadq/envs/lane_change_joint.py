@@ -18,8 +18,10 @@ headway error min(g − d*, 0) / 10 m]``.
 
 Episode end: ``LaneChange-v0``'s, with "settled" also asking |v_ref − v| ≤ ``success_speed_tolerance`` = 2 m/s
 over the settle time, and a failure ``"unsafe_headway"`` when the bumper gap to the effective leader falls below
-``min_safe_gap`` = 2 m or its time-to-collision below ``success_min_ttc`` = 1.5 s (penalty -20). Reward:
-:func:`sb3_quadq.envs.rewards.lane_change_joint_reward` (both columns of Table 1 and a speed term).
+``min_safe_gap`` = 2 m or its time-to-collision below ``success_min_ttc`` = 1.5 s. Reward:
+:func:`sb3_quadq.envs.rewards.lane_change_joint_reward` (both columns of Table 1 and a speed term); terminal penalties
+ten times ``LaneChange-v0``'s (collision, offroad, unsafe_headway -200, timeout -100), since the longitudinal terms
+make a good episode cost about 120 and an early end must not pay better (docs/environments.md).
 """
 
 from __future__ import annotations
@@ -69,7 +71,10 @@ class LaneChangeJointEnv(LaneChangeEnv):
         "min_safe_gap": Key("float", 0.0, 50.0, default=2.0),  # [m] smallest bumper gap to the effective leader
         "success_min_ttc": Key("float", 0.0, 20.0, default=1.5),  # [s] smallest TTC to it
         "reward_weights": weights_key(LANE_CHANGE_JOINT_WEIGHTS),
-        "unsafe_headway_penalty": Key("float", -1e6, 0.0, default=-20.0),
+        # Ten times LaneChange-v0's: the longitudinal terms make a good episode cost about 120, so at -20 / -10
+        # driving off the road in the first second (about -60 in all) paid better than the scripted PD (-121).
+        **{f"{end}_penalty": Key("float", -1e6, 0.0, default=-200.0) for end in ("collision", "offroad", "unsafe_headway")},
+        "timeout_penalty": Key("float", -1e6, 0.0, default=-100.0),
     }
 
     def _check_task_config(self, config: dict) -> None:

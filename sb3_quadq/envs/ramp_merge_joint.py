@@ -16,7 +16,8 @@ v·sin(lane heading − ego heading) [m/s], position error to the target slot [1
 
 Episode end: ``RampMerge-v1``'s, with "aligned" (which starts the settle window) also asking the heading within
 ``success_heading_tolerance`` = 0.05 rad of the main lane, success asking the ego still aligned at the end of the
-window (else the window goes on), and a failure ``"offroad"`` (penalty -100): before the merge command the ego's
+window (else the window goes on), and a failure ``"offroad"`` (penalty -200, twice the merge's failures: it comes
+early, and at -100 leaving the ramp at its curve paid better than merging): before the merge command the ego's
 centre leaves its lateral target lane (the ramp's lines are solid, the main lane is not yet allowed), after it the
 carriageway. Reward: :func:`sb3_quadq.envs.rewards.ramp_merge_joint_reward` (both columns of Table 1).
 """
@@ -60,7 +61,9 @@ class RampMergeJointEnv(RampMergeEnv):
         "max_yaw_rate": Key("float", 0.01, 2.0, default=0.5),  # [rad/s]
         "success_heading_tolerance": Key("float", 0.001, 0.5, default=0.05),  # [rad] to the main lane at alignment
         "reward_weights": weights_key(RAMP_MERGE_JOINT_WEIGHTS),
-        **{f"{reason}_penalty": Key("float", -1e6, 0.0, default=-100.0) for reason in (*FAILURES, "offroad")},
+        **{f"{reason}_penalty": Key("float", -1e6, 0.0, default=-100.0) for reason in FAILURES},
+        # An early end: at -100, leaving the ramp at its curve (the zero action) returned -171, above the PD's -183.
+        "offroad_penalty": Key("float", -1e6, 0.0, default=-200.0),
     }
 
     def _make_action_type(self) -> JointAccelerationAction:
