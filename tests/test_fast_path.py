@@ -8,14 +8,14 @@ import numpy as np
 import pytest
 import torch as th
 from gymnasium import spaces
-from stable_baselines3.common.buffers import DictReplayBuffer
+from stable_baselines3.common.buffers import DictReplayBuffer, NStepReplayBuffer
 from stable_baselines3.common.torch_layers import CombinedExtractor
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
 import sb3_quadq.envs  # noqa: F401
 from sb3_quadq import QuadQ
 from sb3_quadq.quadq import quadq as quadq_module
-from sb3_quadq.quadq.buffers import FlatDictObs, FlatDictReplayBuffer
+from sb3_quadq.quadq.buffers import FlatDictNStepReplayBuffer, FlatDictObs, FlatDictReplayBuffer
 from sb3_quadq.quadq.quadq import flush_denormals, fused_adam_step
 
 # Each optimisation, and how to turn it off.
@@ -144,6 +144,67 @@ def test_flat_buffer_with_vec_normalize_samples_as_the_dict_buffer():
 def test_flat_buffer_refuses_what_it_cannot_store(space):
     with pytest.raises(ValueError, match="FlatDictReplayBuffer needs a Dict observation space of float32 Boxes"):
         FlatDictReplayBuffer(10, space, spaces.Box(-1, 1, (1,), np.float32))
+
+
+def _n_step_pair(n_adds: int, n_steps: int = 3, gamma: float = 0.9):
+    """The same transitions in the flat Dict n-step buffer and in SB3's NStepReplayBuffer on the flattened Box."""
+    space = _dict_space()
+    box = spaces.Box(-1, 1, (10,), np.float32)
+    kwargs = dict(device="cpu", n_envs=2, n_steps=n_steps, gamma=gamma)
+    flat = FlatDictNStepReplayBuffer(20, space, spaces.Box(-1, 1, (1,), np.float32), **kwargs)
+    reference = NStepReplayBuffer(20, box, spaces.Box(-1, 1, (1,), np.float32), **kwargs)
+    rng = np.random.default_rng(3)
+    for _ in range(n_adds):
+        obs = {key: rng.standard_normal((2, *s.shape)).astype(np.float32) for key, s in space.spaces.items()}
+        next_obs = {key: rng.standard_normal((2, *s.shape)).astype(np.float32) for key, s in space.spaces.items()}
+        # An episode ends in about one step in four, half of the ends are timeouts (done and TimeLimit.truncated).
+        dones = rng.uniform(size=2) < 0.25
+        infos = [{"TimeLimit.truncated": bool(done and rng.uniform() < 0.5)} for done in dones]
+        actions, rewards = rng.uniform(-1, 1, (2, 1)), rng.standard_normal(2)
+        flat.add(obs, next_obs, actions, rewards, dones, infos)
+        as_box = [np.concatenate([o[key].reshape(2, -1) for key in space.spaces], axis=1) for o in (obs, next_obs)]
+        reference.add(*as_box, actions, rewards, dones, infos)
+    return flat, reference
+
+
+@pytest.mark.parametrize("n_adds", [12, 47])  # the buffer (20 steps) part filled, and wrapped around twice
+def test_flat_n_step_buffer_samples_what_sb3s_n_step_buffer_samples(n_adds):
+    flat, reference = _n_step_pair(n_adds)
+    np.random.seed(7)
+    a = flat.sample(256)
+    np.random.seed(7)
+    b = reference.sample(256)
+    assert isinstance(a.observations, FlatDictObs) and isinstance(a.next_observations, FlatDictObs)
+    assert th.equal(a.observations.flat, b.observations) and th.equal(a.next_observations.flat, b.next_observations)
+    for name in ("actions", "rewards", "dones", "discounts"):
+        assert th.equal(getattr(a, name), getattr(b, name)), name
+    # The batch has full windows, windows cut by an episode's end (done = 1) and cut by a timeout (done = 0).
+    full = th.isclose(a.discounts, th.tensor(0.9**3))
+    assert full.any() and (~full & (a.dones == 1)).any() and (~full & (a.dones == 0)).any()
+    assert set(np.round(a.discounts.flatten().tolist(), 5)) == {0.9, 0.81, 0.729}  # γ^K, K = 1, 2, 3
+    np.testing.assert_array_equal(flat.timeouts, reference.timeouts)  # the newest step's timeout restored after
+
+
+def test_flat_n_step_buffer_survives_pickling_and_normalises_each_key():
+    flat, _ = _n_step_pair(30)
+    restored = pickle.loads(pickle.dumps(flat))
+    assert restored.n_steps == 3 and restored.gamma == 0.9
+    assert np.shares_memory(restored.observations["b"], restored.flat_observations)
+    env = gym.make("RampMerge-v1")
+    env.observation_space = _dict_space()
+    vec_normalize = VecNormalize(DummyVecEnv([lambda: env]), norm_obs_keys=["a", "b"], norm_reward=False)
+    vec_normalize.obs_rms["a"].mean[:] = 0.3
+    vec_normalize.obs_rms["b"].var[:] = 4.0
+    np.random.seed(2)
+    raw = restored.sample(16)
+    np.random.seed(2)
+    normalized = restored.sample(16, env=vec_normalize)
+    for name in ("observations", "next_observations"):
+        expected = vec_normalize.normalize_obs({key: value.numpy() for key, value in getattr(raw, name).items()})
+        for key in ("a", "b"):
+            np.testing.assert_array_equal(getattr(normalized, name)[key].numpy(), expected[key])
+    for name in ("rewards", "dones", "discounts"):
+        assert th.equal(getattr(raw, name), getattr(normalized, name))
 
 
 def test_quadq_keeps_the_dict_buffer_for_other_dict_spaces():

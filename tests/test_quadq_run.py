@@ -1,6 +1,7 @@
 """QuadQ runs with every standard SB3 off-policy argument, and its training mechanics (in the style of SB3's test_run)."""
 
 import glob
+import warnings
 
 import gymnasium as gym
 import numpy as np
@@ -15,6 +16,7 @@ from stable_baselines3.common.type_aliases import ReplayBufferSamples
 
 from sb3_quadq import QuadQ
 from sb3_quadq.quadq import NonFiniteTrainingError
+from sb3_quadq.quadq.buffers import FlatDictNStepReplayBuffer
 
 FAST = dict(learning_starts=50, buffer_size=1000, pretrain_steps=20, target_update_interval=50)
 
@@ -235,3 +237,24 @@ def test_predict_shapes_and_bounds(env_factory):
     # predict is μ(s) unscaled to the env's bounds
     mu = model.policy.mu(batch).detach().numpy()
     np.testing.assert_allclose(model.policy.unscale_action(mu), actions, rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("env_factory", [PointMassEnv, lambda: gym.make("RampMerge-v1")])
+def test_n_step_returns_on_dict_observations(env_factory):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # neither SB3's Dict assertion nor its "n_steps is ignored" warning
+        model = QuadQ("QuadQPolicy", env_factory(), seed=0, n_steps=3, gamma=0.9, **FAST)
+    buffer = model.replay_buffer
+    assert isinstance(buffer, FlatDictNStepReplayBuffer) and (buffer.n_steps, buffer.gamma) == (3, 0.9)
+    model.learn(200)
+    assert model._n_updates == 150
+    np.random.seed(0)
+    batch = buffer.sample(1_000)  # of 200 transitions: every window is in it
+    full = th.isclose(batch.discounts, th.tensor(0.9**3))
+    assert full.any() and (~full).any()  # 3-step windows, and windows cut by the end of an episode
+    with th.no_grad():
+        next_value = model.q_net_target.state_value(batch.next_observations)
+    expected = batch.rewards + (1 - batch.dones) * batch.discounts * next_value
+    assert th.allclose(model.td_target(batch), expected)
+    one_step_discount = batch.rewards + (1 - batch.dones) * 0.9 * next_value
+    assert not th.allclose(model.td_target(batch), one_step_discount)  # γ^K, not γ

@@ -1,4 +1,4 @@
-"""A Dict replay buffer that keeps the observations as one flat array, so that a batch is one tensor, not one per key."""
+"""Dict replay buffers that keep the observations as one flat array, so that a batch is one tensor, not one per key."""
 
 import math
 from typing import Any
@@ -6,9 +6,9 @@ from typing import Any
 import numpy as np
 import torch as th
 from gymnasium import spaces
-from stable_baselines3.common.buffers import DictReplayBuffer
+from stable_baselines3.common.buffers import DictReplayBuffer, NStepReplayBuffer
 from stable_baselines3.common.preprocessing import is_image_space
-from stable_baselines3.common.type_aliases import DictReplayBufferSamples
+from stable_baselines3.common.type_aliases import DictReplayBufferSamples, ReplayBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
 
 
@@ -128,3 +128,86 @@ class FlatDictReplayBuffer(DictReplayBuffer):
             ),
             rewards=self.to_torch(self._normalize_reward(self.rewards[batch_inds, env_indices].reshape(-1, 1), env)),
         )
+
+
+class FlatDictNStepReplayBuffer(FlatDictReplayBuffer, NStepReplayBuffer):
+    """
+    :class:`FlatDictReplayBuffer` sampling n-step returns: SB3's ``NStepReplayBuffer`` for Dict observations.
+
+    Sampling runs ``NStepReplayBuffer._get_samples`` itself on the flat arrays, so a batch holds exactly what SB3
+    computes on a Box observation (and from the same random draws):
+
+    - ``rewards``: R = Σ_{k=0}^{K-1} γ^k r_{t+k}, with K ≤ n ending at the first done or timeout of the window;
+    - ``discounts``: γ^K, the discount of the bootstrap term, so that the TD target is R + γ^K (1 − done) V(s_{t+K});
+    - ``next_observations``: s_{t+K}, the next observation of the window's last step;
+    - ``dones``: done of that step, 0 when it was a timeout (the episode did not end; with
+      ``handle_timeout_termination``), as SB3 does. The newest stored step counts as a timeout while sampling, so
+      that no window runs on into the oldest transitions once the buffer has wrapped around.
+
+    Observations come back as :class:`FlatDictObs`; with ``VecNormalize`` each key is normalised as
+    ``DictReplayBuffer`` normalises it.
+
+    :param buffer_size: Max number of element in the buffer
+    :param observation_space: Observation space, a Dict of float32 Boxes
+    :param action_space: Action space
+    :param device: PyTorch device
+    :param n_envs: Number of parallel environments
+    :param optimize_memory_usage: Not supported (as for ``DictReplayBuffer`` and ``NStepReplayBuffer``)
+    :param handle_timeout_termination: Handle timeout termination (due to timelimit)
+        separately and treat the task as infinite horizon task.
+    :param n_steps: Number of steps to accumulate rewards for n-step returns
+    :param gamma: Discount factor for future rewards
+    """
+
+    def __init__(
+        self,
+        buffer_size: int,
+        observation_space: spaces.Dict,
+        action_space: spaces.Space,
+        device: th.device | str = "auto",
+        n_envs: int = 1,
+        optimize_memory_usage: bool = False,
+        handle_timeout_termination: bool = True,
+        n_steps: int = 3,
+        gamma: float = 0.99,
+    ):
+        # The storage is FlatDictReplayBuffer's (DictReplayBuffer's __init__ skips ReplayBuffer's and therefore
+        # NStepReplayBuffer's): set what NStepReplayBuffer.__init__ would set.
+        super().__init__(buffer_size, observation_space, action_space, device, n_envs, optimize_memory_usage,
+                         handle_timeout_termination)  # fmt: skip
+        self.n_steps = n_steps
+        self.gamma = gamma
+
+    def _get_samples(  # type: ignore[override]
+        self,
+        batch_inds: np.ndarray,
+        env: VecNormalize | None = None,
+    ) -> DictReplayBufferSamples:
+        # SB3's n-step sampling indexes ``observations[inds, env_inds]`` as one array: hand it the flat arrays.
+        key_views = self.observations, self.next_observations
+        self.observations, self.next_observations = self.flat_observations, self.flat_next_observations
+        try:
+            samples: ReplayBufferSamples = NStepReplayBuffer._get_samples(self, batch_inds, env)
+        finally:
+            self.observations, self.next_observations = key_views
+        return DictReplayBufferSamples(
+            observations=FlatDictObs.from_flat(samples.observations, self.obs_shape),  # type: ignore[arg-type]
+            actions=samples.actions,
+            next_observations=FlatDictObs.from_flat(samples.next_observations, self.obs_shape),  # type: ignore[arg-type]
+            dones=samples.dones,
+            rewards=samples.rewards,
+            discounts=samples.discounts,
+        )
+
+    def _normalize_obs(  # type: ignore[override]
+        self,
+        obs: np.ndarray | dict[str, np.ndarray],
+        env: VecNormalize | None = None,
+    ) -> np.ndarray | dict[str, np.ndarray]:
+        """A flat batch normalised key by key (``VecNormalize`` keeps statistics per key), flat again after."""
+        if env is None or not isinstance(obs, np.ndarray):
+            return super()._normalize_obs(obs, env)
+        layout = column_layout(self.obs_shape)
+        keys = {key: obs[:, columns].reshape(-1, *shape) for key, (columns, shape) in layout.items()}
+        normalized = env.normalize_obs(keys)
+        return np.concatenate([np.asarray(normalized[key]).reshape(len(obs), -1) for key in layout], axis=1, dtype=np.float32)

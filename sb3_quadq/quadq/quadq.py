@@ -2,6 +2,7 @@ import contextlib
 import io
 import math
 import pathlib
+import warnings
 from collections.abc import Iterator
 from numbers import Real
 from typing import Any, ClassVar, TypeVar
@@ -19,7 +20,7 @@ from stable_baselines3.common.utils import get_parameters_by_name, polyak_update
 from torch.nn import functional as F
 from torch.optim import optimizer as torch_optimizer
 
-from sb3_quadq.quadq.buffers import FlatDictReplayBuffer, flattens_to_one_array
+from sb3_quadq.quadq.buffers import FlatDictNStepReplayBuffer, FlatDictReplayBuffer, flattens_to_one_array
 from sb3_quadq.quadq.policies import (
     CnnPolicy,
     MlpPolicy,
@@ -169,7 +170,10 @@ class QuadQ(OffPolicyAlgorithm):
     :param replay_buffer_class: Replay buffer class to use. If ``None``, it will be automatically selected.
     :param replay_buffer_kwargs: Keyword arguments to pass to the replay buffer on creation.
     :param optimize_memory_usage: Enable a memory efficient variant of the replay buffer
-    :param n_steps: When n_step > 1, uses n-step return (with the NStepReplayBuffer) for the TD target.
+    :param n_steps: When n_step > 1, uses n-step return for the TD target: y = Σ_{k<K} γ^k r_{t+k} + γ^K (1 − done)
+        V_target(s_{t+K}), the window of K ≤ n steps cut at the first done or timeout. SB3's ``NStepReplayBuffer``
+        for Box observations; for Dict observations of float32 Boxes (the driving tasks), where SB3 has none,
+        :class:`~sb3_quadq.quadq.buffers.FlatDictNStepReplayBuffer`, which samples exactly what SB3's computes
     :param target_update_interval: update the target network every ``target_update_interval`` gradient steps;
         ``None``: 1000 (paper) with a hard copy (``tau=1``), every step with Polyak averaging (``tau<1``)
     :param pretrain_steps: number of initial gradient steps during which only M and V are trained and μ is frozen
@@ -300,10 +304,17 @@ class QuadQ(OffPolicyAlgorithm):
             raise ValueError(f"exploration_noise_std must be a finite number >= 0, got {exploration_noise_std}")
 
     def _setup_model(self) -> None:
-        if self.replay_buffer_class is None and self.n_steps == 1 and flattens_to_one_array(self.observation_space):
+        if self.replay_buffer_class is None and flattens_to_one_array(self.observation_space):
             # Dict observations stored flat: a sample is one tensor per batch instead of one per key (same values).
             self.replay_buffer_class = FlatDictReplayBuffer
-        super()._setup_model()
+            if self.n_steps > 1:  # SB3 has no n-step buffer for Dict observations
+                self.replay_buffer_class = FlatDictNStepReplayBuffer
+                self.replay_buffer_kwargs = {**self.replay_buffer_kwargs, "n_steps": self.n_steps, "gamma": self.gamma}
+        with warnings.catch_warnings():
+            if self._has_flat_n_step_buffer():
+                # SB3 warns that n_steps is ignored with any replay_buffer_class given: not so for this one.
+                warnings.filterwarnings("ignore", message=r"`n_steps=\d+` is ignored because a custom")
+            super()._setup_model()
         self._create_aliases()
         if self.action_noise is None and self.exploration_noise_std > 0:
             # Gaussian exploration on μ (paper §3.3), in the normalised action box, in its shape: SB3 adds it to the
@@ -314,6 +325,14 @@ class QuadQ(OffPolicyAlgorithm):
         self.batch_norm_stats = get_parameters_by_name(self.q_net, ["running_"])
         self.batch_norm_stats_target = get_parameters_by_name(self.q_net_target, ["running_"])
         self._loss_fn = F.mse_loss if self.loss == "mse" else F.smooth_l1_loss
+
+    def _has_flat_n_step_buffer(self) -> bool:
+        """Whether the replay buffer is the flat Dict n-step buffer, set up with this model's ``n_steps``."""
+        return (
+            isinstance(self.replay_buffer_class, type)
+            and issubclass(self.replay_buffer_class, FlatDictNStepReplayBuffer)
+            and self.replay_buffer_kwargs.get("n_steps") == self.n_steps
+        )
 
     def _create_aliases(self) -> None:
         self.q_net = self.policy.q_net
@@ -352,7 +371,12 @@ class QuadQ(OffPolicyAlgorithm):
         return total_timesteps, callback
 
     def td_target(self, replay_data: ReplayBufferSamples) -> th.Tensor:
-        """y = r + γ (1 − done) V_target(s'): the max over a' of the target Q is V_target(s') by eq. 3."""
+        """
+        y = r + γ (1 − done) V_target(s'): the max over a' of the target Q is V_target(s') by eq. 3.
+
+        With n-step returns r is the discounted sum of the window's rewards and γ is ``replay_data.discounts`` (γ^K,
+        K the window's length).
+        """
         discounts = replay_data.discounts if replay_data.discounts is not None else self.gamma
         with th.no_grad():
             next_value = self.q_net_target.state_value(replay_data.next_observations)
