@@ -158,6 +158,30 @@ def test_net_arch_per_sub_network():
         make_policy(net_arch={"critic": [64]})
 
 
+@pytest.mark.parametrize("n_actions", [1, 2])
+def test_twin_value_heads_share_mu_and_m_and_each_q_i_at_mu_is_v_i(n_actions):
+    th.manual_seed(2)
+    policy = make_policy(n_actions=n_actions, twin_value=True)
+    q_net = policy.q_net
+    assert len(q_net.head_nets) == 1 and q_net.groups == [["m", "value", "value_2", "mu"]]  # one more stacked head
+    obs = random_obs(64)
+    actions = th.rand(64, n_actions) * 2 - 1
+    with th.no_grad():
+        mu = policy.mu(obs)
+        at_mu = q_net(obs, mu)
+        values = q_net.state_values(obs)
+        assert at_mu["q"].shape == values.shape == (64, 2)
+        assert th.allclose(at_mu["q"], values, atol=1e-5)  # Q_i(s, μ(s)) = V_i(s), each head
+        assert not th.allclose(values[:, :1], values[:, 1:])  # two heads, initialised apart
+        delta = (mu - actions).unsqueeze(-1)
+        advantage = (delta.transpose(1, 2) @ policy.m_matrix(obs) @ delta).squeeze(-1)
+        assert th.allclose(q_net(obs, actions)["q"], advantage + values, atol=1e-5)  # one M, one μ for both
+        assert th.equal(policy.state_value(obs), th.minimum(values[:, :1], values[:, 1:]))
+        assert th.allclose(policy.q_value(obs, mu), policy.state_value(obs), atol=1e-5)
+    one = make_policy(n_actions=n_actions)
+    assert one.q_net.value_heads == ("value",) and one.state_value(obs).shape == (64, 1)
+
+
 def test_mu_bound_penalty_is_zero_inside_and_grows_outside():
     env = PointMassEnv()
     q_net = QuadQPolicy(env.observation_space, env.action_space, ConstantSchedule(1e-3)).q_net

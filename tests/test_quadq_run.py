@@ -13,6 +13,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.envs import IdentityEnvBox
 from stable_baselines3.common.noise import NormalActionNoise, OrnsteinUhlenbeckActionNoise
 from stable_baselines3.common.type_aliases import ReplayBufferSamples
+from torch.nn import functional as F
 
 from sb3_quadq import QuadQ
 from sb3_quadq.quadq import NonFiniteTrainingError
@@ -258,3 +259,31 @@ def test_n_step_returns_on_dict_observations(env_factory):
     assert th.allclose(model.td_target(batch), expected)
     one_step_discount = batch.rewards + (1 - batch.dones) * 0.9 * next_value
     assert not th.allclose(model.td_target(batch), one_step_discount)  # γ^K, not γ
+
+
+def test_twin_value_td_target_is_the_minimum_computed_by_hand():
+    """y = r + γ (1 − d) min(V_1'(s'), V_2'(s')), each V' evaluated here from its own weights."""
+    model = QuadQ("MlpPolicy", "Pendulum-v1", seed=0, gamma=0.9, policy_kwargs=dict(twin_value=True))
+    next_obs = th.randn(64, 3)
+    rewards, dones = th.randn(64, 1), (th.rand(64, 1) < 0.3).float()
+    batch = ReplayBufferSamples(th.randn(64, 3), th.zeros(64, 1), next_obs, dones, rewards)
+    values = []
+    for name in ("value", "value_2"):
+        w0, w1, w2, b0, b1, b2 = model.q_net_target.sub_network_parameters(name)
+        hidden = th.relu(th.relu(next_obs @ w0 + b0) @ w1 + b1)
+        values.append((hidden @ w2 + b2)[:, :1])
+    assert not th.allclose(values[0], values[1])  # two heads, two values: the minimum matters
+    expected = rewards + 0.9 * (1 - dones) * th.minimum(*values)
+    assert th.allclose(model.td_target(batch), expected, atol=1e-6)
+
+
+def test_twin_value_trains_both_heads_on_the_summed_loss(point_mass_env):
+    model = QuadQ("QuadQPolicy", point_mass_env, seed=0, learning_starts=64, pretrain_steps=0,
+                  policy_kwargs=dict(twin_value=True))  # fmt: skip
+    model.learn(64)
+    q, target = th.randn(32, 2), th.randn(32, 1)
+    assert th.allclose(model.td_loss(q, target), F.mse_loss(q[:, :1], target) + F.mse_loss(q[:, 1:], target))
+    before = {name: params(model, name) for name in ("value", "value_2")}
+    model.train(gradient_steps=5, batch_size=32)
+    for name in ("value", "value_2"):
+        assert not same(before[name], params(model, name)), f"{name} was not trained"

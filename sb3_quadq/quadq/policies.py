@@ -23,6 +23,8 @@ ACTION_NETS = ("auto", "pid", "mlp")
 M_STRUCTURES = ("full", "diagonal")
 PID_HEADS = ("a_max", "beta_sen", "t_trs")
 MU_HEADS = ("mu", *PID_HEADS)
+#: The V heads: V_1 alone (paper), or V_1 and V_2 with ``twin_value``.
+VALUE_HEADS = ("value", "value_2")
 
 
 class UnsupportedActionSpaceError(TypeError, AssertionError):
@@ -161,13 +163,18 @@ class QuadraticQNetwork(BaseModel):
     is Q's unconstrained maximiser, so Q(s, μ) = V(s) is also the maximum over the box, for any number of action
     dimensions and a full M (whose off-diagonal terms couple, e.g., steering and speed): V(s') really is the max.
 
+    With ``twin_value`` there are two V heads sharing μ and M: Q_i(s, a) = (μ(s) − a)ᵀ M(s) (μ(s) − a) + V_i(s), so
+    Q_i(s, μ(s)) = V_i(s) for each, and ``state_value`` is min(V_1(s), V_2(s)), the bootstrap value of the TD target
+    (clipped double Q-learning, Fujimoto et al. 2018, with max_a Q_i = V_i needing no target action).
+
     :param observation_space: Observation space
     :param action_space: Action space (Box)
     :param features_extractor: Features extractor of the M and V heads, and of the μ heads unless
         ``mu_features_extractor`` is given
     :param features_dim: Number of features
     :param net_arch: Hidden layers of each head: ``{"m": [...], "value": [...], "mu": [...]}``; ``"mu"`` is the MLP
-        action network, or each of the three PID networks unless ``"a_max"``, ``"beta_sen"``, ``"t_trs"`` are given
+        action network, or each of the three PID networks unless ``"a_max"``, ``"beta_sen"``, ``"t_trs"`` are given;
+        ``"value"`` is each V head
     :param activation_fn: Activation function
     :param action_net: ``"pid"`` or ``"mlp"`` (resolved from ``"auto"`` by the policy)
     :param m_structure: ``"full"`` (lower-triangular L) or ``"diagonal"``
@@ -181,6 +188,7 @@ class QuadraticQNetwork(BaseModel):
     :param normalize_images: Whether to normalize images or not, dividing by 255.0
     :param mu_features_extractor: A features extractor of the μ heads alone (same ``features_dim``); ``None``: they
         share ``features_extractor``
+    :param twin_value: Two V heads V_1, V_2 (see above) instead of one
     """
 
     def __init__(
@@ -199,6 +207,7 @@ class QuadraticQNetwork(BaseModel):
         mu_preactivation_bound: float | None = 5.0,
         normalize_images: bool = True,
         mu_features_extractor: BaseFeaturesExtractor | None = None,
+        twin_value: bool = False,
     ) -> None:
         super().__init__(
             observation_space, action_space, features_extractor=features_extractor, normalize_images=normalize_images
@@ -213,7 +222,9 @@ class QuadraticQNetwork(BaseModel):
         self.features_dim = features_dim
         self._build_m_layout()
 
-        out_dims = {"m": self.n_l_entries, "value": 1}
+        # The V heads side by side (one slice of a stacked network when their layers match, evaluated alone for V).
+        self.value_heads = VALUE_HEADS if twin_value else VALUE_HEADS[:1]
+        out_dims = {"m": self.n_l_entries, **dict.fromkeys(self.value_heads, 1)}
         if action_net == "pid":
             n_errors = int(np.prod(observation_space[CONTROL_ERROR_KEY].shape))
             out_dims.update(a_max=self.action_dim, beta_sen=self.action_dim, t_trs=n_errors)
@@ -226,7 +237,8 @@ class QuadraticQNetwork(BaseModel):
         groups: dict[tuple[tuple[int, ...], bool], list[str]] = {}
         for name in self.head_names:
             own_features = mu_features_extractor is not None and name in MU_HEADS
-            groups.setdefault((tuple(net_arch[name]), own_features), []).append(name)
+            arch = net_arch["value" if name in VALUE_HEADS else name]
+            groups.setdefault((tuple(arch), own_features), []).append(name)
         self.groups = list(groups.values())
         self.group_mu_features = [own_features for _, own_features in groups]
         self.head_nets = nn.ModuleList(
@@ -355,16 +367,23 @@ class QuadraticQNetwork(BaseModel):
         :param obs: Observations
         :param actions: Actions in the normalised box, shape (batch, n_actions)
         :param freeze_mu: Detach μ, so that only M and V receive gradients (paper's pre-training)
-        :return: dict with ``q``, ``value``, ``mu``, ``l`` (the factor of M) and the raw ``heads``
+        :return: dict with ``q`` (Q_i(s, a)) and ``value`` (V_i(s)), shape (batch, n_value_heads): one column per V
+            head; ``mu``, ``l`` (the factor of M) and the raw ``heads``
         """
         heads = self.heads(obs)
         mu = self.mu_from_heads(obs, heads)
         if freeze_mu:
             mu = mu.detach()
         l_mat = self.l_matrix(heads["m"])
-        value = heads["value"]
-        q = self.advantage(l_mat, mu, actions.flatten(1)) + value  # eq. 3
+        value = self.values_from_heads(heads)
+        q = self.advantage(l_mat, mu, actions.flatten(1)) + value  # eq. 3, for each V head
         return {"q": q, "value": value, "mu": mu, "l": l_mat, "heads": heads}
+
+    def values_from_heads(self, heads: dict[str, th.Tensor]) -> th.Tensor:
+        """V_i(s) of each V head, shape (batch, n_value_heads)."""
+        if len(self.value_heads) == 1:
+            return heads["value"]
+        return th.cat([heads[name] for name in self.value_heads], dim=1)
 
     def mu_bound_penalty(self, heads: dict[str, th.Tensor]) -> th.Tensor | None:
         """
@@ -388,9 +407,18 @@ class QuadraticQNetwork(BaseModel):
                 penalties.append(F.mse_loss(x, x.clamp(-bound, bound) if two_sided else x.clamp(min=-bound)))
         return sum(penalties) if penalties else None
 
+    def state_values(self, obs: PyTorchObs) -> th.Tensor:
+        """V_i(s) = max_a Q_i(s, a) of each V head, shape (batch, n_value_heads); evaluates the V networks alone."""
+        return self.values_from_heads(self.heads(obs, self.value_heads))
+
     def state_value(self, obs: PyTorchObs) -> th.Tensor:
-        """V(s) = max_a Q(s, a), shape (batch, 1); evaluates the V network alone."""
-        return self.heads(obs, ("value",))["value"]
+        """
+        V(s) = max_a Q(s, a), shape (batch, 1); evaluates the V network(s) alone.
+
+        With two V heads, min(V_1(s), V_2(s)): the value the TD target bootstraps from.
+        """
+        values = self.state_values(obs)
+        return values if values.shape[1] == 1 else values.min(dim=1, keepdim=True).values
 
     def mu(self, obs: PyTorchObs) -> th.Tensor:
         """The greedy action μ(s) in the normalised box, shape (batch, n_actions)."""
@@ -446,6 +474,12 @@ class QuadQPolicy(BasePolicy):
         network trained by one loss, as DQN, so shared by default). With a trainable extractor (a CNN), ``False``
         gives μ its own, so that pre-training really leaves μ(s) unchanged: a shared one keeps learning for M and V
         and moves the features μ reads
+    :param twin_value: Two V heads V_1, V_2 sharing μ and M (Q_i = (μ − a)ᵀ M (μ − a) + V_i), each trained on the TD
+        loss, with the TD target bootstrapping from min(V_1'(s'), V_2'(s')) of the target network: clipped double
+        Q-learning (TD3), against the overestimation of a max over noisy values. ``False`` (default): one V head, the
+        paper's network. A policy argument, as TD3's and SAC's ``n_critics``: it sets the networks, and the algorithm
+        reads the minimum from ``state_value``. ``state_value`` and ``q_value`` are then the minima over the heads
+        (``q_net.state_values`` gives each head's V); ``predict`` is μ(s) either way
     """
 
     q_net: QuadraticQNetwork
@@ -470,6 +504,7 @@ class QuadQPolicy(BasePolicy):
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
         share_features_extractor: bool = True,
+        twin_value: bool = False,
     ) -> None:
         if not isinstance(action_space, spaces.Box):
             raise UnsupportedActionSpaceError(action_space)
@@ -512,6 +547,7 @@ class QuadQPolicy(BasePolicy):
             "pid_error_to_action": pid_error_to_action,
             "mu_preactivation_bound": mu_preactivation_bound,
             "normalize_images": normalize_images,
+            "twin_value": bool(twin_value),
         }
         self._build(lr_schedule)
 
@@ -612,16 +648,18 @@ class QuadQPolicy(BasePolicy):
 
     def q_value(self, obs: PyTorchObs | np.ndarray, actions: th.Tensor | np.ndarray) -> th.Tensor:
         """
-        Q(s, a) of eq. 3, shape (batch, 1).
+        Q(s, a) of eq. 3, shape (batch, 1); with ``twin_value`` min(Q_1(s, a), Q_2(s, a)), so that
+        ``q_value(s, μ(s)) = state_value(s)``.
 
         :param obs: Observations (tensors, or numpy as returned by the env)
         :param actions: Actions in the normalised box [-1, 1], shape (batch, n_actions)
         """
         actions = th.as_tensor(actions, dtype=th.float32, device=self.device).reshape(-1, self.q_net.action_dim)
-        return self.q_net(self._as_obs_tensor(obs), actions)["q"]
+        q = self.q_net(self._as_obs_tensor(obs), actions)["q"]
+        return q if q.shape[1] == 1 else q.min(dim=1, keepdim=True).values
 
     def state_value(self, obs: PyTorchObs | np.ndarray) -> th.Tensor:
-        """V(s) = max_a Q(s, a), shape (batch, 1)."""
+        """V(s) = max_a Q(s, a), shape (batch, 1); with ``twin_value`` min(V_1(s), V_2(s)), the TD target's value."""
         return self.q_net.state_value(self._as_obs_tensor(obs))
 
     def mu(self, obs: PyTorchObs | np.ndarray) -> th.Tensor:
@@ -667,6 +705,7 @@ class QuadQPolicy(BasePolicy):
                 features_extractor_class=self.features_extractor_class,
                 features_extractor_kwargs=self.features_extractor_kwargs,
                 share_features_extractor=self.share_features_extractor,
+                twin_value=self.net_args["twin_value"],
             )
         )
         return data
@@ -701,6 +740,7 @@ class CnnPolicy(QuadQPolicy):
     :param optimizer_class: The optimizer to use, ``th.optim.Adam`` by default (paper)
     :param optimizer_kwargs: Additional keyword arguments, excluding the learning rate, to pass to the optimizer
     :param share_features_extractor: Whether the μ heads share the CNN of the M and V heads
+    :param twin_value: Two V heads, the TD target bootstrapping from their minimum (see ``QuadQPolicy``)
     """
 
     def __init__(
@@ -722,6 +762,7 @@ class CnnPolicy(QuadQPolicy):
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
         share_features_extractor: bool = True,
+        twin_value: bool = False,
     ) -> None:
         super().__init__(
             observation_space,
@@ -741,4 +782,5 @@ class CnnPolicy(QuadQPolicy):
             optimizer_class,
             optimizer_kwargs,
             share_features_extractor,
+            twin_value,
         )

@@ -186,7 +186,8 @@ class QuadQ(OffPolicyAlgorithm):
     :param max_grad_norm: clip the gradient norm to this value (``None``: no clipping, as the paper)
     :param stats_window_size: Window size for the rollout logging
     :param tensorboard_log: the log location for tensorboard (if None, no logging)
-    :param policy_kwargs: additional arguments to be passed to the policy on creation (see ``QuadQPolicy``)
+    :param policy_kwargs: additional arguments to be passed to the policy on creation (see ``QuadQPolicy``; among
+        them ``twin_value``, two V heads whose minimum is the TD target's bootstrap value, as TD3's ``n_critics``)
     :param verbose: Verbosity level: 0 for no output, 1 for info messages, 2 for debug messages
     :param seed: Seed for the pseudo random generators
     :param device: Device (cpu, cuda, ...) on which the code should be run.
@@ -375,7 +376,8 @@ class QuadQ(OffPolicyAlgorithm):
         y = r + γ (1 − done) V_target(s'): the max over a' of the target Q is V_target(s') by eq. 3.
 
         With n-step returns r is the discounted sum of the window's rewards and γ is ``replay_data.discounts`` (γ^K,
-        K the window's length).
+        K the window's length). With two V heads (``twin_value``) V_target(s') = min(V_1'(s'), V_2'(s')), the clipped
+        double estimate of TD3 (``QuadraticQNetwork.state_value``).
         """
         discounts = replay_data.discounts if replay_data.discounts is not None else self.gamma
         with th.no_grad():
@@ -395,7 +397,7 @@ class QuadQ(OffPolicyAlgorithm):
                 target = self.td_target(replay_data)
                 pretraining = self.pretraining
                 out = self.q_net(replay_data.observations, replay_data.actions, freeze_mu=pretraining)
-                loss = self._loss_fn(out["q"], target)
+                loss = self.td_loss(out["q"], target)
                 penalty = None if pretraining else self.q_net.mu_bound_penalty(out["heads"])
                 if penalty is not None:
                     loss = loss + penalty
@@ -407,6 +409,17 @@ class QuadQ(OffPolicyAlgorithm):
 
         if losses:
             self._record_train_stats(np.mean(losses), out, penalty, pretraining)
+
+    def td_loss(self, q: th.Tensor, target: th.Tensor) -> th.Tensor:
+        """
+        Σ_i loss(Q_i(s, a), y): one term per V head (two with ``twin_value``, summed as TD3 sums its critics' losses).
+
+        :param q: Q_i(s, a) of each V head, shape (batch, n_value_heads)
+        :param target: the TD target y, shape (batch, 1)
+        """
+        if q.shape[1] == 1:
+            return self._loss_fn(q, target)
+        return sum(self._loss_fn(q_i, target) for q_i in q.split(1, dim=1))  # type: ignore[return-value]
 
     def _gradient_step(self, loss: th.Tensor) -> None:
         """Back-propagate the loss, step the optimizer, update the target network every ``target_update_interval``."""
