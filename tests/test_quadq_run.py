@@ -9,6 +9,7 @@ import pytest
 import torch as th
 from conftest import PointMassEnv
 from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.envs import IdentityEnvBox
 from stable_baselines3.common.noise import NormalActionNoise, OrnsteinUhlenbeckActionNoise
@@ -20,6 +21,7 @@ from sb3_quadq.quadq import NonFiniteTrainingError
 from sb3_quadq.quadq.buffers import FlatDictNStepReplayBuffer
 
 FAST = dict(learning_starts=50, buffer_size=1000, pretrain_steps=20, target_update_interval=50)
+NORMAL_NOISE = NormalActionNoise(np.zeros(1), np.ones(1))
 
 
 def params(model, name):
@@ -196,6 +198,9 @@ def test_non_finite_network_output_named():
         (dict(loss="l1"), ValueError, "loss"),
         (dict(max_grad_norm=0.0), ValueError, "max_grad_norm"),
         (dict(exploration_noise_std=-1.0), ValueError, "exploration_noise_std"),
+        (dict(exploration_noise_final_std=-0.1), ValueError, "exploration_noise_final_std"),
+        (dict(exploration_noise_final_std=0.05, exploration_fraction=0.0), ValueError, "exploration_fraction"),
+        (dict(exploration_noise_final_std=0.05, action_noise=NORMAL_NOISE), ValueError, "cannot be combined with action"),
         (dict(policy_kwargs=dict(action_net="pid")), ValueError, "control_error"),
         (dict(policy_kwargs=dict(action_net="linear")), ValueError, "action_net must be one of"),
         (dict(policy_kwargs=dict(m_structure="banded")), ValueError, "m_structure"),
@@ -287,3 +292,47 @@ def test_twin_value_trains_both_heads_on_the_summed_loss(point_mass_env):
     model.train(gradient_steps=5, batch_size=32)
     for name in ("value", "value_2"):
         assert not same(before[name], params(model, name)), f"{name} was not trained"
+
+
+def test_levers_off_train_as_the_defaults():
+    """Every sample-efficiency option passed at its default value: the same weights as not passing it."""
+
+    def run(**kwargs):
+        model = QuadQ("QuadQPolicy", PointMassEnv(), seed=3, **FAST, **kwargs)
+        model.learn(300)
+        return [p.detach().clone() for p in model.q_net.parameters()]
+
+    levers_off = dict(n_steps=1, gradient_steps=1, exploration_noise_final_std=None, policy_kwargs=dict(twin_value=False))
+    assert same(run(), run(**levers_off))
+
+
+@pytest.mark.parametrize("n_envs", [1, 2])
+def test_exploration_noise_decays_linearly_over_the_fraction(n_envs):
+    """σ goes from 0.4 to 0.1 over the first half of learn(200), then stays at 0.1."""
+    seen = {}
+
+    class RecordStd(BaseCallback):
+        def _on_step(self):
+            noise = self.model.action_noise
+            noises = noise.noises if n_envs > 1 else [noise]
+            seen[self.num_timesteps] = [float(n._sigma[0]) for n in noises]
+            return True
+
+    env = make_vec_env(PointMassEnv, n_envs=n_envs, seed=0)
+    model = QuadQ("QuadQPolicy", env, seed=0, exploration_noise_std=0.4, exploration_noise_final_std=0.1,
+                  exploration_fraction=0.5, **FAST)  # fmt: skip
+    model.learn(200, callback=RecordStd())
+    # The action of step t (num_timesteps = t · n_envs at its callback) drew noise of σ(progress after step t − 1).
+    expected = {n_envs: 0.4, 50: 0.4 - 0.3 * (50 - n_envs) / 100, 100: 0.1 + 0.3 * n_envs / 100, 150: 0.1, 200: 0.1}
+    for timestep, std in expected.items():
+        assert seen[timestep] == pytest.approx([std] * n_envs), timestep
+    seen.clear()
+    model.learn(100, callback=RecordStd())  # a second call decays again from the initial std
+    assert seen[n_envs] == pytest.approx([0.4] * n_envs)
+    assert seen[50] == pytest.approx([0.4 - 0.3 * (50 - n_envs) / 50] * n_envs)
+
+
+def test_exploration_noise_constant_by_default():
+    model = QuadQ("QuadQPolicy", PointMassEnv(), seed=0, exploration_noise_std=0.3, **FAST)
+    model.learn(100)
+    assert model.exploration_noise_schedule is None and model.action_noise._sigma.tolist() == [0.3]

@@ -70,3 +70,26 @@ def test_load_without_env(tmp_path):
     loaded = QuadQ.load(tmp_path / "model.zip")
     obs, _ = PointMassEnv().reset(seed=0)
     np.testing.assert_array_equal(model.predict(obs, deterministic=True)[0], loaded.predict(obs, deterministic=True)[0])
+
+
+def test_save_load_with_the_sample_efficiency_levers(tmp_path):
+    """Twin V heads, n-step returns on the Dict buffer and the noise schedule come back from a save."""
+    levers = dict(n_steps=3, gradient_steps=2, exploration_noise_final_std=0.05, exploration_fraction=0.5,
+                  policy_kwargs=dict(twin_value=True))  # fmt: skip
+    model = QuadQ("QuadQPolicy", PointMassEnv(), seed=0, **FAST, **levers)
+    model.learn(200)
+    model.save(tmp_path / "model.zip")
+    model.save_replay_buffer(tmp_path / "buffer.pkl")
+    loaded = QuadQ.load(tmp_path / "model.zip", env=model.get_env())
+    loaded.load_replay_buffer(tmp_path / "buffer.pkl")
+    obs = model.policy.obs_to_tensor(model.get_env().reset())[0]
+    with th.no_grad():
+        assert th.equal(model.q_net.state_values(obs), loaded.q_net.state_values(obs))
+        assert loaded.q_net.value_heads == ("value", "value_2")
+    for p, q in zip(model.policy.parameters(), loaded.policy.parameters(), strict=True):
+        assert th.equal(p, q)
+    assert type(loaded.replay_buffer) is type(model.replay_buffer) and loaded.replay_buffer.n_steps == 3
+    assert loaded.exploration_noise_schedule(0.75) == pytest.approx(0.1 - 0.05 * 0.25 / 0.5)
+    assert loaded.action_noise._sigma.tolist() == pytest.approx([0.05])
+    loaded.learn(100, reset_num_timesteps=False)
+    assert loaded._n_updates == model._n_updates + 200

@@ -12,11 +12,11 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.noise import ActionNoise, NormalActionNoise
+from stable_baselines3.common.noise import ActionNoise, NormalActionNoise, VectorizedActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, ReplayBufferSamples, Schedule, TrainFrequencyUnit
-from stable_baselines3.common.utils import get_parameters_by_name, polyak_update
+from stable_baselines3.common.utils import LinearSchedule, get_parameters_by_name, polyak_update
 from torch.nn import functional as F
 from torch.optim import optimizer as torch_optimizer
 
@@ -166,7 +166,16 @@ class QuadQ(OffPolicyAlgorithm):
         Set to ``-1`` means to do as many gradient steps as steps done in the environment during the rollout.
     :param action_noise: the action noise type; ``None`` means Gaussian noise on μ with ``exploration_noise_std``
     :param exploration_noise_std: standard deviation of the default Gaussian exploration noise, in the normalised
-        action box (0 disables it); ignored when ``action_noise`` is given
+        action box (0 disables it); ignored when ``action_noise`` is given. With ``exploration_noise_final_std`` it is
+        the initial standard deviation
+    :param exploration_noise_final_std: ``None`` (default): the noise keeps ``exploration_noise_std`` throughout.
+        Otherwise its standard deviation goes linearly from ``exploration_noise_std`` to this value over the first
+        ``exploration_fraction`` of each ``learn()`` call, and stays there (SB3's ``LinearSchedule``, as DQN's
+        exploration rate): σ = σ_0 + (σ_final − σ_0) · min(1, progress / exploration_fraction), with progress the
+        fraction of the call's steps done. Applies to the default Gaussian noise only, so it cannot be combined with
+        ``action_noise``
+    :param exploration_fraction: fraction of the ``learn()`` call over which the noise decays, in (0, 1]; used only
+        with ``exploration_noise_final_std`` (default 0.1, DQN's)
     :param replay_buffer_class: Replay buffer class to use. If ``None``, it will be automatically selected.
     :param replay_buffer_kwargs: Keyword arguments to pass to the replay buffer on creation.
     :param optimize_memory_usage: Enable a memory efficient variant of the replay buffer
@@ -218,6 +227,8 @@ class QuadQ(OffPolicyAlgorithm):
         gradient_steps: int = 1,
         action_noise: ActionNoise | None = None,
         exploration_noise_std: float = 0.1,
+        exploration_noise_final_std: float | None = None,
+        exploration_fraction: float = 0.1,
         replay_buffer_class: type[ReplayBuffer] | None = None,
         replay_buffer_kwargs: dict[str, Any] | None = None,
         optimize_memory_usage: bool = False,
@@ -237,6 +248,7 @@ class QuadQ(OffPolicyAlgorithm):
         if target_update_interval is None:
             target_update_interval = 1_000 if tau == 1.0 else 1
         self._check_arguments(gamma, tau, pretrain_steps, target_update_interval, loss, max_grad_norm, exploration_noise_std)
+        self._check_exploration_schedule(exploration_noise_final_std, exploration_fraction, action_noise)
         _check_off_policy_arguments(policy, learning_rate, buffer_size, learning_starts, batch_size, train_freq,
                                     gradient_steps, n_steps)  # fmt: skip
         super().__init__(
@@ -275,6 +287,8 @@ class QuadQ(OffPolicyAlgorithm):
         self.loss = loss
         self.max_grad_norm = max_grad_norm
         self.exploration_noise_std = exploration_noise_std
+        self.exploration_noise_final_std = exploration_noise_final_std
+        self.exploration_fraction = exploration_fraction
 
         if _init_setup_model:
             self._setup_model()
@@ -304,6 +318,18 @@ class QuadQ(OffPolicyAlgorithm):
         if not 0 <= exploration_noise_std < math.inf:
             raise ValueError(f"exploration_noise_std must be a finite number >= 0, got {exploration_noise_std}")
 
+    @staticmethod
+    def _check_exploration_schedule(final_std: float | None, fraction: float, action_noise: ActionNoise | None) -> None:
+        if final_std is None:
+            return
+        if not 0 <= final_std < math.inf:
+            raise ValueError(f"exploration_noise_final_std must be a finite number >= 0 or None, got {final_std}")
+        if not 0 < fraction <= 1:
+            raise ValueError(f"exploration_fraction must be in (0, 1], got {fraction}")
+        if action_noise is not None:
+            raise ValueError("exploration_noise_final_std decays the default Gaussian noise: it cannot be combined with "
+                             "action_noise (schedule that noise yourself, e.g. in a callback)")  # fmt: skip
+
     def _setup_model(self) -> None:
         if self.replay_buffer_class is None and flattens_to_one_array(self.observation_space):
             # Dict observations stored flat: a sample is one tensor per batch instead of one per key (same values).
@@ -317,11 +343,7 @@ class QuadQ(OffPolicyAlgorithm):
                 warnings.filterwarnings("ignore", message=r"`n_steps=\d+` is ignored because a custom")
             super()._setup_model()
         self._create_aliases()
-        if self.action_noise is None and self.exploration_noise_std > 0:
-            # Gaussian exploration on μ (paper §3.3), in the normalised action box, in its shape: SB3 adds it to the
-            # (n_envs, *action_space.shape) actions.
-            shape = self.action_space.shape
-            self.action_noise = NormalActionNoise(np.zeros(shape), self.exploration_noise_std * np.ones(shape))
+        self._setup_exploration_noise()
         # Running stats of batch norm (in a custom features extractor) are buffers: copied, not averaged, as in TD3.
         self.batch_norm_stats = get_parameters_by_name(self.q_net, ["running_"])
         self.batch_norm_stats_target = get_parameters_by_name(self.q_net_target, ["running_"])
@@ -334,6 +356,33 @@ class QuadQ(OffPolicyAlgorithm):
             and issubclass(self.replay_buffer_class, FlatDictNStepReplayBuffer)
             and self.replay_buffer_kwargs.get("n_steps") == self.n_steps
         )
+
+    def _setup_exploration_noise(self) -> None:
+        """The default Gaussian noise on μ, and its decay schedule when ``exploration_noise_final_std`` is set."""
+        final_std = self.exploration_noise_final_std
+        self.exploration_noise_schedule = (
+            None if final_std is None else LinearSchedule(self.exploration_noise_std, final_std, self.exploration_fraction)
+        )
+        if self.action_noise is None and (self.exploration_noise_std > 0 or self.exploration_noise_schedule is not None):
+            # Gaussian exploration on μ (paper §3.3), in the normalised action box, in its shape: SB3 adds it to the
+            # (n_envs, *action_space.shape) actions.
+            shape = self.action_space.shape
+            self.action_noise = NormalActionNoise(np.zeros(shape), self.exploration_noise_std * np.ones(shape))
+
+    def _update_exploration_noise(self, progress_remaining: float) -> None:
+        """Set the std of the default Gaussian noise to the schedule's value (nothing without a schedule)."""
+        if self.exploration_noise_schedule is None or self.action_noise is None:
+            return
+        std = self.exploration_noise_schedule(progress_remaining)
+        noises = self.action_noise.noises if isinstance(self.action_noise, VectorizedActionNoise) else [self.action_noise]
+        for noise in noises:
+            # NormalActionNoise draws normal(_mu, _sigma) and has no setter for sigma.
+            noise._sigma = np.full_like(noise._sigma, std)  # type: ignore[attr-defined]
+        self.logger.record("rollout/exploration_noise_std", std)
+
+    def _on_step(self) -> None:
+        """After each env step (as DQN's exploration rate): the noise std of the schedule, for the next action."""
+        self._update_exploration_noise(self._current_progress_remaining)
 
     def _create_aliases(self) -> None:
         self.q_net = self.policy.q_net
@@ -369,6 +418,8 @@ class QuadQ(OffPolicyAlgorithm):
             planned = self._planned_gradient_steps(total_timesteps)
             fraction = 0 if planned is None else int(AUTO_PRETRAIN_FRACTION * planned)
             self.pretrain_steps = min(PAPER_PRETRAIN_STEPS, fraction)
+        # The first action of the call already has the std of the call's start (the previous call ended decayed).
+        self._update_exploration_noise(1.0 - self.num_timesteps / total_timesteps if total_timesteps > 0 else 1.0)
         return total_timesteps, callback
 
     def td_target(self, replay_data: ReplayBufferSamples) -> th.Tensor:
