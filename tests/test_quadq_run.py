@@ -336,3 +336,11 @@ def test_exploration_noise_constant_by_default():
     model = QuadQ("QuadQPolicy", PointMassEnv(), seed=0, exploration_noise_std=0.3, **FAST)
     model.learn(100)
     assert model.exploration_noise_schedule is None and model.action_noise._sigma.tolist() == [0.3]
+
+
+def test_several_gradient_steps_per_env_step():
+    """train_freq=1, gradient_steps=4: four updates per step after learning_starts; "auto" pre-trains a tenth of them."""
+    model = QuadQ("QuadQPolicy", PointMassEnv(), seed=0, learning_starts=100, train_freq=1, gradient_steps=4)
+    model.learn(300)
+    assert model._n_updates == 4 * (300 - 100)
+    assert model.pretrain_steps == 80 and not model.pretraining
