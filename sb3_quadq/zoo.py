@@ -76,8 +76,19 @@ def default_config_file(algo: str) -> Path:
     return config_dir() / f"{algo}.yml"
 
 
+#: Final exploration std as a fraction of the initial one (1.0: constant noise, the default).
+EXPLORATION_FINAL_RATIOS = [1.0, 0.5, 0.1]
+
+
 def sample_quadq_params(trial: optuna.Trial, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
-    """Optuna sampler for QuadQ hyperparameters (``train.py -optimize``); reward weights are tuned elsewhere."""
+    """
+    Optuna sampler for QuadQ hyperparameters (``train.py -optimize``); reward weights are tuned elsewhere.
+
+    Besides the paper's hyperparameters it samples the sample-efficiency options: ``n_steps`` (1, 3, 5),
+    ``gradient_steps`` (1, 2, 4), ``twin_value`` (policy kwarg) and the exploration decay: ``exploration_final_ratio``
+    (σ_final / σ_0 among :data:`EXPLORATION_FINAL_RATIOS`, 1.0 = constant noise) and, for a decay only,
+    ``exploration_fraction`` (0.1 to 1).
+    """
     one_minus_gamma = trial.suggest_float("one_minus_gamma", 0.005, 0.1, log=True)
     learning_rate = trial.suggest_float("learning_rate", 1e-4, 3e-3, log=True)
     batch_size_pow = trial.suggest_int("batch_size_pow", 5, 8)
@@ -87,25 +98,36 @@ def sample_quadq_params(trial: optuna.Trial, n_actions: int, n_envs: int, additi
     exploration_noise_std = trial.suggest_float("exploration_noise_std", 0.05, 0.5, log=True)
     loss = trial.suggest_categorical("loss", ["mse", "huber"])
     net_arch = trial.suggest_categorical("net_arch", list(NET_ARCHS))
+    sampled = {
+        "one_minus_gamma": one_minus_gamma,
+        "learning_rate": learning_rate,
+        "batch_size_pow": batch_size_pow,
+        "buffer_size": buffer_size,
+        "target_update": target_update,
+        "pretrain_steps": pretrain_steps,
+        "exploration_noise_std": exploration_noise_std,
+        "loss": loss,
+        "net_arch": net_arch,
+        "n_steps": trial.suggest_categorical("n_steps", [1, 3, 5]),
+        "gradient_steps": trial.suggest_categorical("gradient_steps", [1, 2, 4]),
+        "twin_value": trial.suggest_categorical("twin_value", [False, True]),
+        "exploration_final_ratio": trial.suggest_categorical("exploration_final_ratio", EXPLORATION_FINAL_RATIOS),
+    }
+    if sampled["exploration_final_ratio"] < 1.0:
+        sampled["exploration_fraction"] = trial.suggest_float("exploration_fraction", 0.1, 1.0)
     trial.set_user_attr("gamma", 1 - one_minus_gamma)
     trial.set_user_attr("batch_size", 2**batch_size_pow)
-    return convert_quadq_params(
-        {
-            "one_minus_gamma": one_minus_gamma,
-            "learning_rate": learning_rate,
-            "batch_size_pow": batch_size_pow,
-            "buffer_size": buffer_size,
-            "target_update": target_update,
-            "pretrain_steps": pretrain_steps,
-            "exploration_noise_std": exploration_noise_std,
-            "loss": loss,
-            "net_arch": net_arch,
-        }
-    )
+    return convert_quadq_params(sampled)
 
 
 def convert_quadq_params(sampled_params: dict[str, Any]) -> dict[str, Any]:
-    """Sampled values (as stored in the Optuna study) to QuadQ keyword arguments."""
+    """
+    Sampled values (as stored in the Optuna study) to QuadQ keyword arguments.
+
+    ``twin_value`` goes into ``policy_kwargs``; ``exploration_final_ratio`` < 1 becomes ``exploration_noise_final_std``
+    = ratio · ``exploration_noise_std`` with its ``exploration_fraction``. The options a study of an earlier sampler
+    did not sample are left out (their defaults: one V head, constant noise).
+    """
     params = dict(sampled_params)
     hyperparams = {"gamma": 1 - params.pop("one_minus_gamma"), "batch_size": 2 ** params.pop("batch_size_pow")}
     kind, value = params.pop("target_update").split("_")
@@ -114,6 +136,11 @@ def convert_quadq_params(sampled_params: dict[str, Any]) -> dict[str, Any]:
     else:
         hyperparams.update(tau=float(value), target_update_interval=1)
     hyperparams["policy_kwargs"] = {"net_arch": NET_ARCHS[params.pop("net_arch")]}
+    if "twin_value" in params:
+        hyperparams["policy_kwargs"]["twin_value"] = params.pop("twin_value")
+    ratio, fraction = params.pop("exploration_final_ratio", 1.0), params.pop("exploration_fraction", None)
+    if ratio < 1.0:
+        hyperparams.update(exploration_noise_final_std=ratio * params["exploration_noise_std"], exploration_fraction=fraction)
     hyperparams.update(params)
     return hyperparams
 

@@ -11,9 +11,10 @@ from unittest import mock
 import optuna
 import pytest
 import yaml
+from conftest import PointMassEnv
 from huggingface_sb3 import EnvironmentName
 
-from sb3_quadq import zoo
+from sb3_quadq import QuadQ, zoo
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -56,6 +57,45 @@ def test_converter_round_trip():
     assert hyperparams["batch_size"] == 64
     assert hyperparams["tau"] == 1.0 and hyperparams["target_update_interval"] == 1000
     assert hyperparams["policy_kwargs"] == {"net_arch": [64, 64]}
+
+
+def test_converter_of_the_sample_efficiency_options():
+    base = {"one_minus_gamma": 0.01, "learning_rate": 1e-3, "batch_size_pow": 7, "buffer_size": 100_000,
+            "target_update": "polyak_0.005", "pretrain_steps": 0, "exploration_noise_std": 0.2, "loss": "huber",
+            "net_arch": "medium"}  # fmt: skip
+    hyperparams = zoo.convert_quadq_params({**base, "n_steps": 3, "gradient_steps": 4, "twin_value": True,
+                                            "exploration_final_ratio": 0.1, "exploration_fraction": 0.5})  # fmt: skip
+    assert hyperparams["n_steps"] == 3 and hyperparams["gradient_steps"] == 4
+    assert hyperparams["policy_kwargs"] == {"net_arch": [256, 256], "twin_value": True}
+    assert hyperparams["exploration_noise_std"] == 0.2
+    assert hyperparams["exploration_noise_final_std"] == pytest.approx(0.02) and hyperparams["exploration_fraction"] == 0.5
+    assert hyperparams["tau"] == 0.005 and hyperparams["target_update_interval"] == 1
+    constant = zoo.convert_quadq_params({**base, "n_steps": 1, "gradient_steps": 1, "twin_value": False,
+                                         "exploration_final_ratio": 1.0})  # fmt: skip
+    assert "exploration_noise_final_std" not in constant and "exploration_fraction" not in constant
+    assert constant["policy_kwargs"] == {"net_arch": [256, 256], "twin_value": False}
+    assert "exploration_final_ratio" not in constant and "twin_value" not in constant
+
+
+def test_sampler_samples_every_option_and_builds_quadq():
+    """Random trials: each lever's every value comes up, the study's params convert to what the sampler returned and
+    QuadQ takes every sampled set."""
+    study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=0))
+    seen: dict[str, set] = {"n_steps": set(), "gradient_steps": set(), "twin_value": set(), "decay": set()}
+    for _ in range(25):
+        trial = study.ask()
+        hyperparams = zoo.sample_quadq_params(trial, n_actions=1, n_envs=1, additional_args={})
+        assert hyperparams == zoo.convert_quadq_params(trial.params)
+        assert ("exploration_fraction" in trial.params) == (trial.params["exploration_final_ratio"] < 1.0)
+        model = QuadQ("QuadQPolicy", PointMassEnv(), **{**hyperparams, "buffer_size": 100})
+        assert model.q_net.value_heads == (("value", "value_2") if hyperparams["policy_kwargs"]["twin_value"] else ("value",))
+        assert getattr(model.replay_buffer, "n_steps", 1) == hyperparams["n_steps"]
+        seen["n_steps"].add(hyperparams["n_steps"])
+        seen["gradient_steps"].add(hyperparams["gradient_steps"])
+        seen["twin_value"].add(hyperparams["policy_kwargs"]["twin_value"])
+        seen["decay"].add(hyperparams.get("exploration_noise_final_std") is not None)
+        study.tell(trial, 0.0)
+    assert seen == {"n_steps": {1, 3, 5}, "gradient_steps": {1, 2, 4}, "twin_value": {False, True}, "decay": {False, True}}
 
 
 def resuming_manager(n_timesteps: int, log_interval: int) -> zoo.QuadQExperimentManager:
