@@ -60,9 +60,65 @@ def test_commands_of_the_ablations(tmp_path):
     assert mlp[mlp.index("--algo") + 1] == "quadq" and mlp[mlp.index("--seed") + 1] == "3"
     assert mlp[mlp.index("-n") + 1] == "500" and mlp[mlp.index("--num-threads") + 1] == "1"
     params = mlp[mlp.index("-params") + 1 :]
-    assert params == ["gamma:0.99", "policy_kwargs:dict(**dict(), action_net='mlp')"]
+    assert params == ["gamma:0.99", "policy_kwargs:dict(dict(), action_net='mlp')"]
     no_pretrain = compare.train_command(compare.Run("quadq-no-pretrain", "LaneChange-v0", 0), tmp_path, settings)
     assert no_pretrain[no_pretrain.index("-params") + 1 :] == ["gamma:0.99", "pretrain_steps:0"]
+
+
+FAST_CONFIG = ROOT / "zoo_configs" / "quadq_fast.yml"
+
+
+@pytest.mark.parametrize(
+    ("name", "params"),
+    [
+        ("quadq-fast", []),
+        ("quadq-fast-no-nstep", ["n_steps:1"]),
+        ("quadq-fast-no-twin", ["policy_kwargs:dict(dict(twin_value=True), twin_value=False)"]),
+        ("quadq-fast-1-gradient-step", ["gradient_steps:1"]),
+        ("quadq-fast-constant-noise", ["exploration_noise_final_std:None"]),
+    ],
+)
+@pytest.mark.parametrize("env", ["RampMerge-v1", "LaneChange-v0"])
+def test_commands_of_the_fast_entry_and_its_ablations(tmp_path, name, params, env):
+    """quadq-fast and its ablations train with zoo_configs/quadq_fast.yml, each ablation turning one option off."""
+    args = compare.parse_args(["--out", str(tmp_path), "--algos", "quadq", name])
+    assert args.conf_files == {"quadq": str(ROOT / "zoo_configs" / "quadq.yml"), "quadq_fast": str(FAST_CONFIG)}
+    settings = compare.Settings(None, 2, 3, args.conf_files, [])
+    command = compare.train_command(compare.Run(name, env, 1), tmp_path, settings)
+    assert command[command.index("--algo") + 1] == "quadq"
+    assert command[command.index("--conf-file") + 1] == str(FAST_CONFIG)
+    if params:
+        assert command[command.index("-params") + 1 :] == params
+    else:
+        assert "-params" not in command
+    config = compare.config_entry(FAST_CONFIG, env)  # the options the ablations turn off are on in the config
+    assert config["n_steps"] > 1 and config["gradient_steps"] > 1 and config["exploration_noise_final_std"] is not None
+    assert eval(config["policy_kwargs"]) == {"twin_value": True}
+    for item in params:  # what train.py -params does with each (rl_zoo3's StoreDict evaluates the value)
+        key, value = item.split(":", 1)
+        assert eval(value) == {"n_steps": 1, "gradient_steps": 1, "exploration_noise_final_std": None,
+                               "policy_kwargs": {"twin_value": False}}[key]  # fmt: skip
+    quadq = compare.train_command(compare.Run("quadq", env, 1), tmp_path, settings)
+    assert quadq[quadq.index("--conf-file") + 1] == str(ROOT / "zoo_configs" / "quadq.yml")
+
+
+def test_conf_file_replaces_the_config_of_an_algo_or_of_an_entrys_own(tmp_path):
+    mine, fast = tmp_path / "mine.yml", tmp_path / "fast.yml"
+    mine.write_text("RampMerge-v1: {}")
+    fast.write_text("RampMerge-v1: {policy_kwargs: 'dict(twin_value=True, net_arch=[32])'}")
+    algos = ["--out", str(tmp_path / "r"), "--algos", "quadq", "quadq-mlp", "quadq-fast", "quadq-fast-no-twin", "td3"]
+    args = compare.parse_args([*algos, "--conf-file", f"quadq={mine}"])
+    assert args.conf_files == {"quadq": str(mine), "quadq_fast": str(FAST_CONFIG),
+                               "td3": str(ROOT / "zoo_configs" / "td3.yml")}  # fmt: skip
+    args = compare.parse_args([*algos, "--conf-file", f"quadq_fast={fast}", f"td3={mine}"])
+    assert args.conf_files == {"quadq": str(ROOT / "zoo_configs" / "quadq.yml"), "quadq_fast": str(fast), "td3": str(mine)}
+    settings = compare.Settings(None, 2, 3, args.conf_files, [])
+    for name, expected in (("quadq-mlp", ROOT / "zoo_configs" / "quadq.yml"), ("quadq-fast-no-twin", fast)):
+        command = compare.train_command(compare.Run(name, "RampMerge-v1", 0), tmp_path, settings)
+        assert command[command.index("--conf-file") + 1] == str(expected)
+    # The entry's policy_kwargs are added to those of the config it runs with, its own keys replacing the config's.
+    assert command[-1] == "policy_kwargs:dict(dict(twin_value=True, net_arch=[32]), twin_value=False)"
+    assert eval(command[-1].split(":", 1)[1]) == {"twin_value": False, "net_arch": [32]}
 
 
 @pytest.mark.parametrize(
@@ -71,6 +127,8 @@ def test_commands_of_the_ablations(tmp_path):
         (["--algos", "quadq", "ppo2"], "--algos: unknown ['ppo2']"),
         (["--algos", "quadq", "--n-jobs", "0"], "--n-jobs must be >= 1"),
         (["--algos", "quadq", "--conf-file", "td3=x.yml"], "--conf-file 'td3=x.yml': expected ALGO=PATH with ALGO among"),
+        (["--algos", "quadq", "--conf-file", "quadq_fast=x.yml"], "with ALGO among ['quadq']"),
+        (["--algos", "quadq-fast", "--conf-file", "quadq_fast=x.yml"], "--conf-file 'quadq_fast=x.yml': no such file"),
         (["--algos", "quadq", "--hyperparams", "gamma=0.9"], "--hyperparams: expected KEY:VALUE"),
         (["--algos", "quadq", "--seeds", "0", "0"], "--seeds: repeated seeds"),
     ],

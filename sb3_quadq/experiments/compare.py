@@ -4,13 +4,16 @@ QuadQ against DDPG, TD3 and SAC, side by side: one command runs the matrix and w
     python -m sb3_quadq.experiments.compare --algos quadq ddpg td3 sac quadq-mlp quadq-no-pretrain \\
         --envs RampMerge-v1 LaneChange-v0 --seeds 0 1 2 --out reports/NAME
 
-Every run is a ``train.py`` run with the committed zoo config of its algorithm (``--conf-file ALGO=PATH`` picks
-another), the same budget for every algorithm (the config's, or ``--n-timesteps``) and the checkpoint evaluation
-(``--n-checkpoints`` × ``--checkpoint-episodes``). Its folder, ``OUT/runs/<algo>/<env>/seed<S>/<zoo algo>/<env>_1``,
-is a normal train.py log folder; ``OUT/runs/<algo>/<env>/seed<S>/run.json`` records its command and status.
+Every run is a ``train.py`` run with the committed zoo config of its entry (``zoo_configs/<algo>.yml``, or the
+entry's own, e.g. ``zoo_configs/quadq_fast.yml``; ``--conf-file NAME=PATH`` picks another), the same budget for every
+algorithm (the config's, or ``--n-timesteps``) and the checkpoint evaluation (``--n-checkpoints`` ×
+``--checkpoint-episodes``). Its folder, ``OUT/runs/<algo>/<env>/seed<S>/<zoo algo>/<env>_1``, is a normal train.py
+log folder; ``OUT/runs/<algo>/<env>/seed<S>/run.json`` records its command and status.
 
 Ablations of QuadQ are entries of ``--algos``: ``quadq-mlp`` (the plain MLP action network, i.e. NAF) and
-``quadq-no-pretrain`` (``pretrain_steps: 0``); both start from QuadQ's config.
+``quadq-no-pretrain`` (``pretrain_steps: 0``); both start from QuadQ's config. ``quadq-fast`` is QuadQ with the
+sample-efficiency options on (``zoo_configs/quadq_fast.yml``), and each of ``quadq-fast-no-nstep``,
+``quadq-fast-no-twin``, ``quadq-fast-1-gradient-step`` and ``quadq-fast-constant-noise`` turns one of them off.
 
 Rerunning the same command skips finished runs and retries the others: an interrupted run resumes from its last
 checkpoint (``train.py --resume``), a run with no checkpoint starts over. One failing run does not stop the others.
@@ -42,7 +45,7 @@ import yaml
 
 from sb3_quadq.experiments import processes, report
 from sb3_quadq.experiments.matrix import ENTRIES, RUN_FILE, Entry, Run, code_commit, read_run_file
-from sb3_quadq.zoo import default_config_file
+from sb3_quadq.zoo import config_dir, default_config_file
 
 __all__ = ["ENTRIES", "RUN_FILE", "Entry", "Run", "Settings", "code_commit", "main", "read_run_file"]
 
@@ -81,13 +84,13 @@ def hyperparam_args(run: Run, conf_file: Path, common: list[str]) -> list[str]:
     if run.entry.policy_kwargs:
         base = config_entry(conf_file, run.env).get("policy_kwargs") or "dict()"
         extra = ", ".join(f"{key}={value!r}" for key, value in run.entry.policy_kwargs.items())
-        params.append(f"policy_kwargs:dict(**{base}, {extra})")
+        params.append(f"policy_kwargs:dict({base}, {extra})")  # the entry's keys replace the config's
     return ["-params", *params] if params else []
 
 
 def train_args(run: Run, out: Path, settings: Settings, resume: Path | None = None) -> list[str]:
     """train.py's arguments for a run."""
-    conf_file = Path(settings.conf_files[run.entry.algo])
+    conf_file = Path(settings.conf_files[run.entry.config_name])
     command = ["--algo", run.entry.algo, "--env", run.env,
                "--seed", str(run.seed), "-f", str(run.log_folder(out)), "--conf-file", str(conf_file),
                "--num-threads", "1", "--n-checkpoints", str(settings.n_checkpoints),
@@ -295,7 +298,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--backend", choices=["local", "ray"], default="local")
     parser.add_argument("--address", default=None, help="Ray cluster address (--backend ray; default: local Ray)")
     parser.add_argument("--conf-file", nargs="+", default=[], metavar="ALGO=PATH",
-                        help="zoo config instead of zoo_configs/ALGO.yml (QuadQ's ablations use quadq's)")  # fmt: skip
+                        help="zoo config instead of zoo_configs/ALGO.yml (QuadQ's ablations use quadq's); "
+                             "quadq_fast=PATH replaces zoo_configs/quadq_fast.yml, that of quadq-fast and its "
+                             "ablations")  # fmt: skip
     parser.add_argument("--hyperparams", nargs="+", default=[], metavar="KEY:VALUE",
                         help="overrides for every run, as train.py -params (e.g. gamma:0.99)")  # fmt: skip
     parser.add_argument("--report-only", action="store_true", help="only re-render the report from the runs in OUT")
@@ -314,16 +319,20 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         parser.error(f"--seeds: repeated seeds in {args.seeds}")
     if any(":" not in item for item in args.hyperparams):
         parser.error(f"--hyperparams: expected KEY:VALUE items, got {args.hyperparams}")
-    args.conf_files = conf_files(parser, args.conf_file, {ENTRIES[name].algo for name in args.algos})
+    args.conf_files = conf_files(parser, args.conf_file, [ENTRIES[name] for name in args.algos])
     return args
 
 
-def conf_files(parser: argparse.ArgumentParser, items: list[str], algos: set[str]) -> dict[str, str]:
-    files = {algo: str(default_config_file(algo)) for algo in sorted(algos)}
+def conf_files(parser: argparse.ArgumentParser, items: list[str], entries: list[Entry]) -> dict[str, str]:
+    """The config of each config name of ``entries`` (:attr:`Entry.config_name`), ``--conf-file`` items applied."""
+    files = {}
+    for entry in sorted(entries, key=lambda entry: entry.config_name):
+        default = default_config_file(entry.algo) if entry.conf_file is None else config_dir() / entry.conf_file
+        files[entry.config_name] = str(default)
     for item in items:
         algo, sep, path = item.partition("=")
-        if not sep or algo not in algos:
-            parser.error(f"--conf-file {item!r}: expected ALGO=PATH with ALGO among {sorted(algos)}")
+        if not sep or algo not in files:
+            parser.error(f"--conf-file {item!r}: expected ALGO=PATH with ALGO among {sorted(files)}")
         if not Path(path).is_file():
             parser.error(f"--conf-file {item!r}: no such file")
         files[algo] = str(Path(path).resolve())
@@ -342,7 +351,7 @@ def main(argv: list[str] | None = None) -> None:
         # Seed-major order: a matrix stopped halfway has every algorithm on the first seeds.
         runs = [Run(name, env, seed) for seed in args.seeds for env in args.envs for name in args.algos]
         for run in runs:  # a missing config entry is an error before anything runs
-            config_entry(Path(settings.conf_files[run.entry.algo]), run.env)
+            config_entry(Path(settings.conf_files[run.entry.config_name]), run.env)
         out.mkdir(parents=True, exist_ok=True)
         todo = [run for run in runs if not is_finished(run, out, settings)]
         n_workers = args.n_jobs if args.backend == "local" else 1

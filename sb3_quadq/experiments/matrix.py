@@ -20,18 +20,46 @@ RUN_FILE = "run.json"
 
 @dataclass(frozen=True)
 class Entry:
-    """An entry of ``--algos``: a zoo algorithm and the hyperparameters changed from its config."""
+    """
+    An entry of ``--algos``: a zoo algorithm, its zoo config and the hyperparameters changed from that config.
+
+    :param algo: the zoo algorithm (``train.py --algo``)
+    :param label: the name in the report
+    :param overrides: hyperparameters set instead of the config's (``train.py -params``)
+    :param policy_kwargs: ``policy_kwargs`` entries set instead of the config's
+    :param conf_file: the entry's own config in ``zoo_configs/`` (e.g. ``"quadq_fast.yml"``); ``None``: the
+        algorithm's, ``zoo_configs/<algo>.yml``. Entries with the same config share it, and ``compare --conf-file
+        NAME=PATH`` replaces it for all of them, NAME being :attr:`config_name`
+    """
 
     algo: str
     label: str
     overrides: dict[str, Any] = field(default_factory=dict)
     policy_kwargs: dict[str, Any] = field(default_factory=dict)
+    conf_file: str | None = None
 
+    @property
+    def config_name(self) -> str:
+        """The config's name: the stem of ``conf_file`` (``quadq_fast``), else the algorithm (``quadq``)."""
+        return self.algo if self.conf_file is None else Path(self.conf_file).stem
+
+
+#: QuadQ with the sample-efficiency options of issue 16 on (zoo_configs/quadq_fast.yml), and one ablation per option.
+FAST = "quadq_fast.yml"
 
 ENTRIES = {
     "quadq": Entry("quadq", "QuadQ"),
     "quadq-mlp": Entry("quadq", "QuadQ, MLP action net (NAF)", policy_kwargs={"action_net": "mlp"}),
     "quadq-no-pretrain": Entry("quadq", "QuadQ, no pre-training", overrides={"pretrain_steps": 0}),
+    "quadq-fast": Entry("quadq", "QuadQ-fast", conf_file=FAST),
+    "quadq-fast-no-nstep": Entry("quadq", "QuadQ-fast, 1-step returns", overrides={"n_steps": 1}, conf_file=FAST),
+    "quadq-fast-no-twin": Entry("quadq", "QuadQ-fast, one V head", policy_kwargs={"twin_value": False}, conf_file=FAST),
+    "quadq-fast-1-gradient-step": Entry(
+        "quadq", "QuadQ-fast, 1 gradient step", overrides={"gradient_steps": 1}, conf_file=FAST
+    ),
+    "quadq-fast-constant-noise": Entry(
+        "quadq", "QuadQ-fast, constant noise", overrides={"exploration_noise_final_std": None}, conf_file=FAST
+    ),
     "ddpg": Entry("ddpg", "DDPG"),
     "td3": Entry("td3", "TD3"),
     "sac": Entry("sac", "SAC"),
