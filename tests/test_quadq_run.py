@@ -1,6 +1,7 @@
 """QuadQ runs with every standard SB3 off-policy argument, and its training mechanics (in the style of SB3's test_run)."""
 
 import glob
+import warnings
 
 import gymnasium as gym
 import numpy as np
@@ -8,15 +9,19 @@ import pytest
 import torch as th
 from conftest import PointMassEnv
 from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.envs import IdentityEnvBox
 from stable_baselines3.common.noise import NormalActionNoise, OrnsteinUhlenbeckActionNoise
 from stable_baselines3.common.type_aliases import ReplayBufferSamples
+from torch.nn import functional as F
 
 from sb3_quadq import QuadQ
 from sb3_quadq.quadq import NonFiniteTrainingError
+from sb3_quadq.quadq.buffers import FlatDictNStepReplayBuffer
 
 FAST = dict(learning_starts=50, buffer_size=1000, pretrain_steps=20, target_update_interval=50)
+NORMAL_NOISE = NormalActionNoise(np.zeros(1), np.ones(1))
 
 
 def params(model, name):
@@ -193,6 +198,9 @@ def test_non_finite_network_output_named():
         (dict(loss="l1"), ValueError, "loss"),
         (dict(max_grad_norm=0.0), ValueError, "max_grad_norm"),
         (dict(exploration_noise_std=-1.0), ValueError, "exploration_noise_std"),
+        (dict(exploration_noise_final_std=-0.1), ValueError, "exploration_noise_final_std"),
+        (dict(exploration_noise_final_std=0.05, exploration_fraction=0.0), ValueError, "exploration_fraction"),
+        (dict(exploration_noise_final_std=0.05, action_noise=NORMAL_NOISE), ValueError, "cannot be combined with action"),
         (dict(policy_kwargs=dict(action_net="pid")), ValueError, "control_error"),
         (dict(policy_kwargs=dict(action_net="linear")), ValueError, "action_net must be one of"),
         (dict(policy_kwargs=dict(m_structure="banded")), ValueError, "m_structure"),
@@ -235,3 +243,104 @@ def test_predict_shapes_and_bounds(env_factory):
     # predict is μ(s) unscaled to the env's bounds
     mu = model.policy.mu(batch).detach().numpy()
     np.testing.assert_allclose(model.policy.unscale_action(mu), actions, rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("env_factory", [PointMassEnv, lambda: gym.make("RampMerge-v1")])
+def test_n_step_returns_on_dict_observations(env_factory):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # neither SB3's Dict assertion nor its "n_steps is ignored" warning
+        model = QuadQ("QuadQPolicy", env_factory(), seed=0, n_steps=3, gamma=0.9, **FAST)
+    buffer = model.replay_buffer
+    assert isinstance(buffer, FlatDictNStepReplayBuffer) and (buffer.n_steps, buffer.gamma) == (3, 0.9)
+    model.learn(200)
+    assert model._n_updates == 150
+    np.random.seed(0)
+    batch = buffer.sample(1_000)  # of 200 transitions: every window is in it
+    full = th.isclose(batch.discounts, th.tensor(0.9**3))
+    assert full.any() and (~full).any()  # 3-step windows, and windows cut by the end of an episode
+    with th.no_grad():
+        next_value = model.q_net_target.state_value(batch.next_observations)
+    expected = batch.rewards + (1 - batch.dones) * batch.discounts * next_value
+    assert th.allclose(model.td_target(batch), expected)
+    one_step_discount = batch.rewards + (1 - batch.dones) * 0.9 * next_value
+    assert not th.allclose(model.td_target(batch), one_step_discount)  # γ^K, not γ
+
+
+def test_twin_value_td_target_is_the_minimum_computed_by_hand():
+    """y = r + γ (1 − d) min(V_1'(s'), V_2'(s')), each V' evaluated here from its own weights."""
+    model = QuadQ("MlpPolicy", "Pendulum-v1", seed=0, gamma=0.9, policy_kwargs=dict(twin_value=True))
+    next_obs = th.randn(64, 3)
+    rewards, dones = th.randn(64, 1), (th.rand(64, 1) < 0.3).float()
+    batch = ReplayBufferSamples(th.randn(64, 3), th.zeros(64, 1), next_obs, dones, rewards)
+    values = []
+    for name in ("value", "value_2"):
+        w0, w1, w2, b0, b1, b2 = model.q_net_target.sub_network_parameters(name)
+        hidden = th.relu(th.relu(next_obs @ w0 + b0) @ w1 + b1)
+        values.append((hidden @ w2 + b2)[:, :1])
+    assert not th.allclose(values[0], values[1])  # two heads, two values: the minimum matters
+    expected = rewards + 0.9 * (1 - dones) * th.minimum(*values)
+    assert th.allclose(model.td_target(batch), expected, atol=1e-6)
+
+
+def test_twin_value_trains_both_heads_on_the_summed_loss(point_mass_env):
+    model = QuadQ("QuadQPolicy", point_mass_env, seed=0, learning_starts=64, pretrain_steps=0,
+                  policy_kwargs=dict(twin_value=True))  # fmt: skip
+    model.learn(64)
+    q, target = th.randn(32, 2), th.randn(32, 1)
+    assert th.allclose(model.td_loss(q, target), F.mse_loss(q[:, :1], target) + F.mse_loss(q[:, 1:], target))
+    before = {name: params(model, name) for name in ("value", "value_2")}
+    model.train(gradient_steps=5, batch_size=32)
+    for name in ("value", "value_2"):
+        assert not same(before[name], params(model, name)), f"{name} was not trained"
+
+
+def test_levers_off_train_as_the_defaults():
+    """Every sample-efficiency option passed at its default value: the same weights as not passing it."""
+
+    def run(**kwargs):
+        model = QuadQ("QuadQPolicy", PointMassEnv(), seed=3, **FAST, **kwargs)
+        model.learn(300)
+        return [p.detach().clone() for p in model.q_net.parameters()]
+
+    levers_off = dict(n_steps=1, gradient_steps=1, exploration_noise_final_std=None, policy_kwargs=dict(twin_value=False))
+    assert same(run(), run(**levers_off))
+
+
+@pytest.mark.parametrize("n_envs", [1, 2])
+def test_exploration_noise_decays_linearly_over_the_fraction(n_envs):
+    """σ goes from 0.4 to 0.1 over the first half of learn(200), then stays at 0.1."""
+    seen = {}
+
+    class RecordStd(BaseCallback):
+        def _on_step(self):
+            noise = self.model.action_noise
+            noises = noise.noises if n_envs > 1 else [noise]
+            seen[self.num_timesteps] = [float(n._sigma[0]) for n in noises]
+            return True
+
+    env = make_vec_env(PointMassEnv, n_envs=n_envs, seed=0)
+    model = QuadQ("QuadQPolicy", env, seed=0, exploration_noise_std=0.4, exploration_noise_final_std=0.1,
+                  exploration_fraction=0.5, **FAST)  # fmt: skip
+    model.learn(200, callback=RecordStd())
+    # The action of step t (num_timesteps = t · n_envs at its callback) drew noise of σ(progress after step t − 1).
+    expected = {n_envs: 0.4, 50: 0.4 - 0.3 * (50 - n_envs) / 100, 100: 0.1 + 0.3 * n_envs / 100, 150: 0.1, 200: 0.1}
+    for timestep, std in expected.items():
+        assert seen[timestep] == pytest.approx([std] * n_envs), timestep
+    seen.clear()
+    model.learn(100, callback=RecordStd())  # a second call decays again from the initial std
+    assert seen[n_envs] == pytest.approx([0.4] * n_envs)
+    assert seen[50] == pytest.approx([0.4 - 0.3 * (50 - n_envs) / 50] * n_envs)
+
+
+def test_exploration_noise_constant_by_default():
+    model = QuadQ("QuadQPolicy", PointMassEnv(), seed=0, exploration_noise_std=0.3, **FAST)
+    model.learn(100)
+    assert model.exploration_noise_schedule is None and model.action_noise._sigma.tolist() == [0.3]
+
+
+def test_several_gradient_steps_per_env_step():
+    """train_freq=1, gradient_steps=4: four updates per step after learning_starts; "auto" pre-trains a tenth of them."""
+    model = QuadQ("QuadQPolicy", PointMassEnv(), seed=0, learning_starts=100, train_freq=1, gradient_steps=4)
+    model.learn(300)
+    assert model._n_updates == 4 * (300 - 100)
+    assert model.pretrain_steps == 80 and not model.pretraining

@@ -2,6 +2,7 @@ import contextlib
 import io
 import math
 import pathlib
+import warnings
 from collections.abc import Iterator
 from numbers import Real
 from typing import Any, ClassVar, TypeVar
@@ -11,15 +12,15 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.buffers import ReplayBuffer
 from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.noise import ActionNoise, NormalActionNoise
+from stable_baselines3.common.noise import ActionNoise, NormalActionNoise, VectorizedActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, ReplayBufferSamples, Schedule, TrainFrequencyUnit
-from stable_baselines3.common.utils import get_parameters_by_name, polyak_update
+from stable_baselines3.common.utils import LinearSchedule, get_parameters_by_name, polyak_update
 from torch.nn import functional as F
 from torch.optim import optimizer as torch_optimizer
 
-from sb3_quadq.quadq.buffers import FlatDictReplayBuffer, flattens_to_one_array
+from sb3_quadq.quadq.buffers import FlatDictNStepReplayBuffer, FlatDictReplayBuffer, flattens_to_one_array
 from sb3_quadq.quadq.policies import (
     CnnPolicy,
     MlpPolicy,
@@ -165,11 +166,23 @@ class QuadQ(OffPolicyAlgorithm):
         Set to ``-1`` means to do as many gradient steps as steps done in the environment during the rollout.
     :param action_noise: the action noise type; ``None`` means Gaussian noise on μ with ``exploration_noise_std``
     :param exploration_noise_std: standard deviation of the default Gaussian exploration noise, in the normalised
-        action box (0 disables it); ignored when ``action_noise`` is given
+        action box (0 disables it); ignored when ``action_noise`` is given. With ``exploration_noise_final_std`` it is
+        the initial standard deviation
+    :param exploration_noise_final_std: ``None`` (default): the noise keeps ``exploration_noise_std`` throughout.
+        Otherwise its standard deviation goes linearly from ``exploration_noise_std`` to this value over the first
+        ``exploration_fraction`` of each ``learn()`` call, and stays there (SB3's ``LinearSchedule``, as DQN's
+        exploration rate): σ = σ_0 + (σ_final − σ_0) · min(1, progress / exploration_fraction), with progress the
+        fraction of the call's steps done. Applies to the default Gaussian noise only, so it cannot be combined with
+        ``action_noise``
+    :param exploration_fraction: fraction of the ``learn()`` call over which the noise decays, in (0, 1]; used only
+        with ``exploration_noise_final_std`` (default 0.1, DQN's)
     :param replay_buffer_class: Replay buffer class to use. If ``None``, it will be automatically selected.
     :param replay_buffer_kwargs: Keyword arguments to pass to the replay buffer on creation.
     :param optimize_memory_usage: Enable a memory efficient variant of the replay buffer
-    :param n_steps: When n_step > 1, uses n-step return (with the NStepReplayBuffer) for the TD target.
+    :param n_steps: When n_step > 1, uses n-step return for the TD target: y = Σ_{k<K} γ^k r_{t+k} + γ^K (1 − done)
+        V_target(s_{t+K}), the window of K ≤ n steps cut at the first done or timeout. SB3's ``NStepReplayBuffer``
+        for Box observations; for Dict observations of float32 Boxes (the driving tasks), where SB3 has none,
+        :class:`~sb3_quadq.quadq.buffers.FlatDictNStepReplayBuffer`, which samples exactly what SB3's computes
     :param target_update_interval: update the target network every ``target_update_interval`` gradient steps;
         ``None``: 1000 (paper) with a hard copy (``tau=1``), every step with Polyak averaging (``tau<1``)
     :param pretrain_steps: number of initial gradient steps during which only M and V are trained and μ is frozen
@@ -182,7 +195,8 @@ class QuadQ(OffPolicyAlgorithm):
     :param max_grad_norm: clip the gradient norm to this value (``None``: no clipping, as the paper)
     :param stats_window_size: Window size for the rollout logging
     :param tensorboard_log: the log location for tensorboard (if None, no logging)
-    :param policy_kwargs: additional arguments to be passed to the policy on creation (see ``QuadQPolicy``)
+    :param policy_kwargs: additional arguments to be passed to the policy on creation (see ``QuadQPolicy``; among
+        them ``twin_value``, two V heads whose minimum is the TD target's bootstrap value, as TD3's ``n_critics``)
     :param verbose: Verbosity level: 0 for no output, 1 for info messages, 2 for debug messages
     :param seed: Seed for the pseudo random generators
     :param device: Device (cpu, cuda, ...) on which the code should be run.
@@ -213,6 +227,8 @@ class QuadQ(OffPolicyAlgorithm):
         gradient_steps: int = 1,
         action_noise: ActionNoise | None = None,
         exploration_noise_std: float = 0.1,
+        exploration_noise_final_std: float | None = None,
+        exploration_fraction: float = 0.1,
         replay_buffer_class: type[ReplayBuffer] | None = None,
         replay_buffer_kwargs: dict[str, Any] | None = None,
         optimize_memory_usage: bool = False,
@@ -232,6 +248,7 @@ class QuadQ(OffPolicyAlgorithm):
         if target_update_interval is None:
             target_update_interval = 1_000 if tau == 1.0 else 1
         self._check_arguments(gamma, tau, pretrain_steps, target_update_interval, loss, max_grad_norm, exploration_noise_std)
+        self._check_exploration_schedule(exploration_noise_final_std, exploration_fraction, action_noise)
         _check_off_policy_arguments(policy, learning_rate, buffer_size, learning_starts, batch_size, train_freq,
                                     gradient_steps, n_steps)  # fmt: skip
         super().__init__(
@@ -270,6 +287,8 @@ class QuadQ(OffPolicyAlgorithm):
         self.loss = loss
         self.max_grad_norm = max_grad_norm
         self.exploration_noise_std = exploration_noise_std
+        self.exploration_noise_final_std = exploration_noise_final_std
+        self.exploration_fraction = exploration_fraction
 
         if _init_setup_model:
             self._setup_model()
@@ -299,21 +318,71 @@ class QuadQ(OffPolicyAlgorithm):
         if not 0 <= exploration_noise_std < math.inf:
             raise ValueError(f"exploration_noise_std must be a finite number >= 0, got {exploration_noise_std}")
 
+    @staticmethod
+    def _check_exploration_schedule(final_std: float | None, fraction: float, action_noise: ActionNoise | None) -> None:
+        if final_std is None:
+            return
+        if not 0 <= final_std < math.inf:
+            raise ValueError(f"exploration_noise_final_std must be a finite number >= 0 or None, got {final_std}")
+        if not 0 < fraction <= 1:
+            raise ValueError(f"exploration_fraction must be in (0, 1], got {fraction}")
+        if action_noise is not None:
+            raise ValueError("exploration_noise_final_std decays the default Gaussian noise: it cannot be combined with "
+                             "action_noise (schedule that noise yourself, e.g. in a callback)")  # fmt: skip
+
     def _setup_model(self) -> None:
-        if self.replay_buffer_class is None and self.n_steps == 1 and flattens_to_one_array(self.observation_space):
+        if self.replay_buffer_class is None and flattens_to_one_array(self.observation_space):
             # Dict observations stored flat: a sample is one tensor per batch instead of one per key (same values).
             self.replay_buffer_class = FlatDictReplayBuffer
-        super()._setup_model()
+            if self.n_steps > 1:  # SB3 has no n-step buffer for Dict observations
+                self.replay_buffer_class = FlatDictNStepReplayBuffer
+                self.replay_buffer_kwargs = {**self.replay_buffer_kwargs, "n_steps": self.n_steps, "gamma": self.gamma}
+        with warnings.catch_warnings():
+            if self._has_flat_n_step_buffer():
+                # SB3 warns that n_steps is ignored with any replay_buffer_class given: not so for this one.
+                warnings.filterwarnings("ignore", message=r"`n_steps=\d+` is ignored because a custom")
+            super()._setup_model()
         self._create_aliases()
-        if self.action_noise is None and self.exploration_noise_std > 0:
-            # Gaussian exploration on μ (paper §3.3), in the normalised action box, in its shape: SB3 adds it to the
-            # (n_envs, *action_space.shape) actions.
-            shape = self.action_space.shape
-            self.action_noise = NormalActionNoise(np.zeros(shape), self.exploration_noise_std * np.ones(shape))
+        self._setup_exploration_noise()
         # Running stats of batch norm (in a custom features extractor) are buffers: copied, not averaged, as in TD3.
         self.batch_norm_stats = get_parameters_by_name(self.q_net, ["running_"])
         self.batch_norm_stats_target = get_parameters_by_name(self.q_net_target, ["running_"])
         self._loss_fn = F.mse_loss if self.loss == "mse" else F.smooth_l1_loss
+
+    def _has_flat_n_step_buffer(self) -> bool:
+        """Whether the replay buffer is the flat Dict n-step buffer, set up with this model's ``n_steps``."""
+        return (
+            isinstance(self.replay_buffer_class, type)
+            and issubclass(self.replay_buffer_class, FlatDictNStepReplayBuffer)
+            and self.replay_buffer_kwargs.get("n_steps") == self.n_steps
+        )
+
+    def _setup_exploration_noise(self) -> None:
+        """The default Gaussian noise on μ, and its decay schedule when ``exploration_noise_final_std`` is set."""
+        final_std = self.exploration_noise_final_std
+        self.exploration_noise_schedule = (
+            None if final_std is None else LinearSchedule(self.exploration_noise_std, final_std, self.exploration_fraction)
+        )
+        if self.action_noise is None and (self.exploration_noise_std > 0 or self.exploration_noise_schedule is not None):
+            # Gaussian exploration on μ (paper §3.3), in the normalised action box, in its shape: SB3 adds it to the
+            # (n_envs, *action_space.shape) actions.
+            shape = self.action_space.shape
+            self.action_noise = NormalActionNoise(np.zeros(shape), self.exploration_noise_std * np.ones(shape))
+
+    def _update_exploration_noise(self, progress_remaining: float) -> None:
+        """Set the std of the default Gaussian noise to the schedule's value (nothing without a schedule)."""
+        if self.exploration_noise_schedule is None or self.action_noise is None:
+            return
+        std = self.exploration_noise_schedule(progress_remaining)
+        noises = self.action_noise.noises if isinstance(self.action_noise, VectorizedActionNoise) else [self.action_noise]
+        for noise in noises:
+            # NormalActionNoise draws normal(_mu, _sigma) and has no setter for sigma.
+            noise._sigma = np.full_like(noise._sigma, std)  # type: ignore[attr-defined]
+        self.logger.record("rollout/exploration_noise_std", std)
+
+    def _on_step(self) -> None:
+        """After each env step (as DQN's exploration rate): the noise std of the schedule, for the next action."""
+        self._update_exploration_noise(self._current_progress_remaining)
 
     def _create_aliases(self) -> None:
         self.q_net = self.policy.q_net
@@ -349,10 +418,18 @@ class QuadQ(OffPolicyAlgorithm):
             planned = self._planned_gradient_steps(total_timesteps)
             fraction = 0 if planned is None else int(AUTO_PRETRAIN_FRACTION * planned)
             self.pretrain_steps = min(PAPER_PRETRAIN_STEPS, fraction)
+        # The first action of the call already has the std of the call's start (the previous call ended decayed).
+        self._update_exploration_noise(1.0 - self.num_timesteps / total_timesteps if total_timesteps > 0 else 1.0)
         return total_timesteps, callback
 
     def td_target(self, replay_data: ReplayBufferSamples) -> th.Tensor:
-        """y = r + γ (1 − done) V_target(s'): the max over a' of the target Q is V_target(s') by eq. 3."""
+        """
+        y = r + γ (1 − done) V_target(s'): the max over a' of the target Q is V_target(s') by eq. 3.
+
+        With n-step returns r is the discounted sum of the window's rewards and γ is ``replay_data.discounts`` (γ^K,
+        K the window's length). With two V heads (``twin_value``) V_target(s') = min(V_1'(s'), V_2'(s')), the clipped
+        double estimate of TD3 (``QuadraticQNetwork.state_value``).
+        """
         discounts = replay_data.discounts if replay_data.discounts is not None else self.gamma
         with th.no_grad():
             next_value = self.q_net_target.state_value(replay_data.next_observations)
@@ -371,7 +448,7 @@ class QuadQ(OffPolicyAlgorithm):
                 target = self.td_target(replay_data)
                 pretraining = self.pretraining
                 out = self.q_net(replay_data.observations, replay_data.actions, freeze_mu=pretraining)
-                loss = self._loss_fn(out["q"], target)
+                loss = self.td_loss(out["q"], target)
                 penalty = None if pretraining else self.q_net.mu_bound_penalty(out["heads"])
                 if penalty is not None:
                     loss = loss + penalty
@@ -383,6 +460,17 @@ class QuadQ(OffPolicyAlgorithm):
 
         if losses:
             self._record_train_stats(np.mean(losses), out, penalty, pretraining)
+
+    def td_loss(self, q: th.Tensor, target: th.Tensor) -> th.Tensor:
+        """
+        Σ_i loss(Q_i(s, a), y): one term per V head (two with ``twin_value``, summed as TD3 sums its critics' losses).
+
+        :param q: Q_i(s, a) of each V head, shape (batch, n_value_heads)
+        :param target: the TD target y, shape (batch, 1)
+        """
+        if q.shape[1] == 1:
+            return self._loss_fn(q, target)
+        return sum(self._loss_fn(q_i, target) for q_i in q.split(1, dim=1))  # type: ignore[return-value]
 
     def _gradient_step(self, loss: th.Tensor) -> None:
         """Back-propagate the loss, step the optimizer, update the target network every ``target_update_interval``."""
