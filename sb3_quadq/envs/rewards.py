@@ -43,7 +43,7 @@ from __future__ import annotations
 LANE_CHANGE_WEIGHTS = {"lateral_deviation": 0.05, "action": 0.5, "yaw_rate": 2.0, "time": 0.05}
 RAMP_MERGE_WEIGHTS = {"gap_distance": 0.01, "action": 0.5, "time": 0.05}
 LANE_CHANGE_JOINT_WEIGHTS = {"lateral_deviation": 0.05, "yaw_acceleration": 0.5, "yaw_rate": 2.0, "headway": 0.01,
-                             "acceleration": 0.5, "speed": 0.05, "time": 0.05}  # fmt: skip
+                             "acceleration": 0.5, "speed": 0.15, "time": 0.05}  # fmt: skip
 RAMP_MERGE_JOINT_WEIGHTS = {"gap_distance": 0.01, "lateral_deviation": 0.05, "acceleration": 0.5,
                             "yaw_acceleration": 0.5, "yaw_rate": 2.0, "time": 0.05}  # fmt: skip
 
