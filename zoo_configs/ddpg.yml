@@ -54,7 +54,7 @@ LaneChange-v0:
 # tasks (zoo_configs/quadq_tuned.yml; at 0.95 not changing lanes has the better discounted return) and its
 # budgets, so that every algorithm gets the same discount and the same number of steps.
 LaneChangeJoint-v0:
-  n_timesteps: 200000
+  n_timesteps: 400000
   policy: 'MultiInputPolicy'
   learning_rate: !!float 1e-3
   buffer_size: 200000
@@ -68,7 +68,7 @@ LaneChangeJoint-v0:
   policy_kwargs: "dict(net_arch=[256, 256])"
 
 RampMergeJoint-v0:
-  n_timesteps: 300000
+  n_timesteps: 600000
   policy: 'MultiInputPolicy'
   learning_rate: !!float 1e-3
   buffer_size: 200000

@@ -52,9 +52,9 @@ LaneChange-v0:
   exploration_noise_std: 0.1
 
 # The joint tasks (both directions learned): the paper's §5.2 settings of the task each one extends, for the record
-# (gamma 0.95 fails the lane change, see quadq_tuned.yml); the budgets of quadq_tuned.yml.
+# (gamma 0.95 fails the lane change, see quadq_tuned.yml); the budgets of quadq_tuned.yml (not trained).
 LaneChangeJoint-v0:
-  n_timesteps: 200000
+  n_timesteps: 400000
   policy: 'QuadQPolicy'
   learning_rate: !!float 5e-4
   buffer_size: 2000
@@ -68,4 +68,4 @@ LaneChangeJoint-v0:
 
 RampMergeJoint-v0:
   <<: *ramp_merge
-  n_timesteps: 300000
+  n_timesteps: 600000

@@ -65,10 +65,12 @@ RampMerge-v0:
   learning_rate: !!float 1e-3  # the constant rate of the results above
 
 # The joint tasks (both directions learned, issue 17): the tuned settings of the task each one extends (gamma 0.99,
-# buffer 100000, the rate decayed linearly over the run); budgets 200k (lane change) and 300k (merge) steps, chosen
-# before any run as about 1.25x and 0.6x of what the single-direction tasks needed (docs/results/joint has the runs).
+# buffer 100000, the rate decayed linearly over the run). Budgets 400k (lane change) and 600k (merge) steps: with
+# 200k / 300k (seed 0, 12 checkpoints x 100 scenarios) QuadQ ended at 43 % success on the lane change (57 % timeouts:
+# it sped up to v_ref but settled into the target lane too slowly; still rising when the rate reached 0) and 82 % on
+# the merge (0 % collisions on both); docs/results/joint has the runs.
 LaneChangeJoint-v0:
-  n_timesteps: 200000
+  n_timesteps: 400000
   policy: 'QuadQPolicy'
   learning_rate: lin_5e-4
   buffer_size: 100000
@@ -82,4 +84,4 @@ LaneChangeJoint-v0:
 
 RampMergeJoint-v0:
   <<: *ramp_merge
-  n_timesteps: 300000
+  n_timesteps: 600000
