@@ -50,7 +50,7 @@ def run_episode(env, policy, seed):
     return infos, rewards
 
 
-@pytest.mark.parametrize("env_id", ENV_IDS)
+@pytest.mark.parametrize("env_id", [*ENV_IDS, "LaneChangeJoint-v0", "RampMergeJoint-v0"])
 def test_check_env(env_id):
     env = gym.make(env_id)
     gym_check_env(env.unwrapped, skip_render_check=True)

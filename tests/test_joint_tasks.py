@@ -1,4 +1,6 @@
-"""Tests of the joint tasks (issue 17): LaneChangeJoint-v0 and RampMergeJoint-v0, both directions learned."""
+"""Tests of the joint tasks (issue 17): LaneChangeJoint-v0 and RampMergeJoint-v0, both directions learned.
+
+Both ``check_env``s run on them in test_envs.py::test_check_env."""
 
 import subprocess
 import sys
@@ -9,8 +11,6 @@ import numpy as np
 import pandas as pd
 import pytest
 import torch as th
-from gymnasium.utils.env_checker import check_env as gym_check_env
-from stable_baselines3.common.env_checker import check_env as sb3_check_env
 from stable_baselines3.common.utils import ConstantSchedule
 
 import sb3_quadq  # noqa: F401  (registers the envs)
@@ -48,13 +48,6 @@ def run_episode(env, policy, seed):
 def reference(name, env):
     policy = ReferencePolicy(name, env)
     return lambda obs: policy.predict({k: v[None] for k, v in obs.items()})[0][0]
-
-
-@pytest.mark.parametrize("env_id", JOINT_IDS)
-def test_check_env(env_id):
-    env = gym.make(env_id)
-    gym_check_env(env.unwrapped, skip_render_check=True)
-    sb3_check_env(env.unwrapped, warn=False)
 
 
 @pytest.mark.parametrize("env_id", JOINT_IDS)
