@@ -209,6 +209,12 @@ def test_local_matrix_kill_rerun_and_report(tmp_path):
         compare.main(["--algos", "td3", *TINY, "--n-timesteps", "700", "--out", str(out)])
 
 
+def default_sigint() -> None:
+    """In the child: Ctrl-C's default action, also when the tests run where SIGINT is ignored (a background job of a
+    non-interactive shell, nohup ... &), whose children would inherit the ignore."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def wait_for_training(log_folder: Path, proc: subprocess.Popen, timeout: float = 120) -> int:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
@@ -240,7 +246,8 @@ def test_ctrl_c_stops_the_trainings_and_starts_no_queued_run_and_kill_9_leaves_n
     cmd = [sys.executable, "-m", "sb3_quadq.experiments.compare", "--algos", "quadq-mlp", "td3", *TINY,
            "--n-timesteps", "100000", "--n-jobs", "1", "--out", str(out)]  # fmt: skip
     first = compare.Run("quadq-mlp", "RampMerge-v1", 0)
-    proc = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    proc = subprocess.Popen(cmd, cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            preexec_fn=default_sigint)  # fmt: skip
     pid = wait_for_training(first.log_folder(out), proc)
     proc.send_signal(signal.SIGINT)  # a terminal's Ctrl-C: the trainings run in their own sessions, so only here
     output = proc.communicate(timeout=60)[0]

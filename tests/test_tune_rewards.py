@@ -206,11 +206,16 @@ def test_failed_trial_is_recorded_and_the_study_continues(tmp_path, conf_file):
     assert list(pd.read_csv(out / "pareto_front.csv")["number"]) == [1]
 
 
+def default_sigint() -> None:
+    """In the child: Ctrl-C's default action, also where the tests run with SIGINT ignored (nohup ... &)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 @pytest.mark.slow
 def test_ctrl_c_leaves_the_storage_consistent(tmp_path, conf_file):
     out, storage = tmp_path / "out", sqlite(tmp_path)
     process = subprocess.Popen(tune_cmd(*tiny_args(conf_file, out, storage, "int", 3)), stdout=subprocess.PIPE,
-                               stderr=subprocess.STDOUT, text=True, cwd=tmp_path)  # fmt: skip
+                               stderr=subprocess.STDOUT, text=True, cwd=tmp_path, preexec_fn=default_sigint)  # fmt: skip
     log = out / "trials" / "0" / "train.log"
     deadline = time.monotonic() + 120
     while not (log.is_file() and "Using cpu device" in log.read_text()):  # the training has started
