@@ -68,7 +68,9 @@ RampMerge-v0:
 # buffer 100000, the rate decayed linearly over the run). Budgets 400k (lane change) and 600k (merge) steps: with
 # 200k / 300k (seed 0, 12 checkpoints x 100 scenarios) QuadQ ended at 43 % success on the lane change (57 % timeouts:
 # it sped up to v_ref but settled into the target lane too slowly; still rising when the rate reached 0) and 82 % on
-# the merge (0 % collisions on both); docs/results/joint has the runs.
+# the merge (0 % collisions on both). With 400k / 600k the runs are no better: 86 % (133k) and 78 % (150k) at
+# their best checkpoints, 28 % and 43 % at the last, swinging by 30-60 points between checkpoints; these settings do
+# not learn the joint tasks stably (docs/results/README.md, docs/results/joint_200k_300k and joint).
 LaneChangeJoint-v0:
   n_timesteps: 400000
   policy: 'QuadQPolicy'
