@@ -107,11 +107,9 @@ def plot_checkpoints(metrics: pd.DataFrame, ax_return: plt.Axes, ax_rates: plt.A
 
 
 def plot_lane_change(traces: pd.DataFrame, ax: plt.Axes, title: str) -> None:
-    for _, episode in traces.groupby("episode"):
-        commands = episode["command"][episode["command"] != 0]
-        direction = commands.iloc[0] if len(commands) else 0
-        color = {1.0: "tab:blue", -1.0: "tab:red"}.get(direction, "tab:gray")
-        ax.plot(episode["ego_x"], episode["ego_lateral"], color=color, lw=1)
+    colors = _episode_colors(traces, by_command=True)
+    for episode_id, episode in traces.groupby("episode"):
+        ax.plot(episode["ego_x"], episode["ego_lateral"], color=colors[episode_id], lw=1)
     for name, color in (("left change", "tab:blue"), ("right change", "tab:red"), ("ended before the command", "tab:gray")):
         ax.plot([], [], color=color, label=name)
     ax.set(title=title, xlabel="longitudinal position [m]", ylabel="lateral position [m] (left +)")
