@@ -215,6 +215,30 @@ def test_ramp_merge_joint_reward_and_lateral_errors():
     assert {("j", "k"), ("k", "b"), ("b", "c")} <= seen_lanes  # ramp, its curve, the acceleration lane, the main lane
 
 
+def test_ramp_merge_joint_lane_frame_cache_changes_nothing(monkeypatch):
+    """``_lane_frame`` is computed once per step: an episode with the cache emptied before every read is the same
+    episode bit for bit, and within a step the cached frame is a fresh computation's."""
+    cached = gym.make("RampMergeJoint-v0")
+    uncached = gym.make("RampMergeJoint-v0")
+    compute = RampMergeJointEnv._lane_frame
+
+    def fresh(self):
+        self._lane_frame_cache = None
+        return compute(self)
+
+    monkeypatch.setattr(uncached.unwrapped, "_lane_frame", fresh.__get__(uncached.unwrapped))
+    policy = reference("pd", cached)
+    runs = [run_episode(env, policy, seed=SCENARIO_SEED + 1) for env in (cached, uncached)]
+    (obs_a, infos_a), (obs_b, infos_b) = runs
+    assert len(obs_a) == len(obs_b) > 50
+    for a, b in zip(obs_a, obs_b, strict=True):
+        assert all(a[k].tobytes() == b[k].tobytes() for k in a)
+    assert [i["rewards"] for i in infos_a] == [i["rewards"] for i in infos_b]
+    assert infos_a[-1]["termination_reason"] == infos_b[-1]["termination_reason"]
+    u = cached.unwrapped
+    assert u._lane_frame() == fresh(u)
+
+
 @pytest.mark.parametrize("env_id", JOINT_IDS)
 def test_control_error_rate_is_the_derivative(env_id):
     """The rates are computed from the state; between two steps they match the error's finite difference."""

@@ -178,6 +178,18 @@ def weights_key(defaults: dict[str, float]) -> Key:
     return Key("dict", keys={name: Key("float", 0.0, 1e6, default=value) for name, value in defaults.items()})
 
 
+def check_acceleration_range(config: dict) -> None:
+    """``acceleration_range`` must hold zero strictly inside: the ego has to be able to brake and to speed up.
+
+    :raises ValueError: naming the key
+    """
+    low, high = config["acceleration_range"]
+    if not low < 0.0 < high:
+        raise ValueError(
+            f"Invalid config value for 'acceleration_range': {[low, high]}; allowed: [low, high] with low < 0 < high"
+        )
+
+
 def check_cross_keys(config: dict) -> None:
     """Constraints between keys of the shared schema.
 

@@ -30,7 +30,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from sb3_quadq.envs.config import Key, weights_key
+from sb3_quadq.envs.config import Key, check_acceleration_range, weights_key
 from sb3_quadq.envs.lane_change import LaneChangeEnv
 from sb3_quadq.envs.rewards import LANE_CHANGE_JOINT_WEIGHTS, lane_change_joint_reward
 from sb3_quadq.envs.vehicles import JointAccelerationAction
@@ -79,15 +79,10 @@ class LaneChangeJointEnv(LaneChangeEnv):
 
     def _check_task_config(self, config: dict) -> None:
         super()._check_task_config(config)
-        low, high = config["acceleration_range"]
-        if not low < 0.0 < high:
-            raise ValueError(
-                f"Invalid config value for 'acceleration_range': {[low, high]}; allowed: [low, high] with low < 0 < high"
-            )
+        check_acceleration_range(config)
 
     def _make_action_type(self) -> JointAccelerationAction:
-        return JointAccelerationAction(self, self.config["max_yaw_acceleration"], self.config["max_yaw_rate"],
-                                       self.config["acceleration_range"])  # fmt: skip
+        return JointAccelerationAction.from_config(self)
 
     def _reset(self) -> None:
         self._leader_cache = None

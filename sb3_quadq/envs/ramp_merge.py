@@ -53,7 +53,7 @@ from highway_env.road.lane import LineType, SineLane, StraightLane
 from highway_env.road.road import RoadNetwork
 
 from sb3_quadq.envs.base import DrivingTaskEnv
-from sb3_quadq.envs.config import Key, weights_key
+from sb3_quadq.envs.config import Key, check_acceleration_range, weights_key
 from sb3_quadq.envs.observation import VEHICLE_FEATURES, vehicle_slot
 from sb3_quadq.envs.rewards import RAMP_MERGE_WEIGHTS, ramp_merge_gap_features, ramp_merge_reward
 from sb3_quadq.envs.road import FastRoad
@@ -132,11 +132,7 @@ class RampMergeEnv(DrivingTaskEnv):
     }
 
     def _check_task_config(self, config: dict) -> None:
-        low, high = config["acceleration_range"]
-        if not low < 0.0 < high:
-            raise ValueError(
-                f"Invalid config value for 'acceleration_range': {[low, high]}; allowed: [low, high] with low < 0 < high"
-            )
+        check_acceleration_range(config)
 
     def _make_action_type(self) -> LongitudinalAccelerationAction:
         return LongitudinalAccelerationAction(self, *self.config["acceleration_range"])

@@ -66,14 +66,16 @@ class RampMergeJointEnv(RampMergeEnv):
         "offroad_penalty": Key("float", -1e6, 0.0, default=-200.0),
     }
 
+    _lane_frame_cache: tuple | None = None  # (the step's key, _lane_frame()): see _lane_frame
+
     def _make_action_type(self) -> JointAccelerationAction:
-        return JointAccelerationAction(self, self.config["max_yaw_acceleration"], self.config["max_yaw_rate"],
-                                       self.config["acceleration_range"])  # fmt: skip
+        return JointAccelerationAction.from_config(self)
 
     def _make_ego(self, position: np.ndarray, speed: float) -> JointControlledVehicle:
         return JointControlledVehicle(self.road, position, 0.0, speed, speed, self.config["max_yaw_rate"])
 
     def _reset(self) -> None:
+        self._lane_frame_cache = None
         super()._reset()
         self.vehicle.target_lane_index = self.lateral_target_lane()
 
@@ -91,11 +93,18 @@ class RampMergeJointEnv(RampMergeEnv):
         """(lateral offset from the lateral target lane, right positive [m], its heading minus the ego's [rad], its
         curvature at the ego, right positive [1/m])."""
         ego = self.vehicle
-        lane = self.road.network.get_lane(self.lateral_target_lane())
+        target = self.lateral_target_lane()
+        # Read by observation, control error, alignment, off-road test and reward: computed once per step.
+        key = (self.time, float(ego.position[0]), float(ego.position[1]), float(ego.heading), target)
+        if self._lane_frame_cache is not None and self._lane_frame_cache[0] == key:
+            return self._lane_frame_cache[1]
+        lane = self.road.network.get_lane(target)
         s, lateral = lane.local_coordinates(ego.position)
         heading = lane.heading_at(s) - ego.heading
         curvature = (lane.heading_at(s + CURVATURE_STEP) - lane.heading_at(s - CURVATURE_STEP)) / (2 * CURVATURE_STEP)
-        return float(lateral), float(np.arctan2(np.sin(heading), np.cos(heading))), float(curvature)
+        frame = float(lateral), float(np.arctan2(np.sin(heading), np.cos(heading))), float(curvature)
+        self._lane_frame_cache = (key, frame)
+        return frame
 
     def control_error(self) -> tuple[np.ndarray, np.ndarray]:
         """Δs = [lateral offset (rightward, m), lateral speed error (m/s), ``RampMerge-v1``'s two channels] and its rate."""

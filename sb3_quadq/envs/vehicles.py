@@ -290,6 +290,13 @@ class JointAccelerationAction(ActionType):
         self.max_yaw_rate = max_yaw_rate
         self.last_action = np.zeros(2)
 
+    @classmethod
+    def from_config(cls, env) -> JointAccelerationAction:
+        """The action of a joint task, its bounds from the env's ``max_yaw_acceleration``, ``max_yaw_rate`` and
+        ``acceleration_range``."""
+        config = env.config
+        return cls(env, config["max_yaw_acceleration"], config["max_yaw_rate"], config["acceleration_range"])
+
     def space(self) -> spaces.Box:
         return spaces.Box(self.low.astype(np.float32), self.high.astype(np.float32), dtype=np.float32)
 
