@@ -413,3 +413,22 @@ def test_report_rates_with_cis_performance_profiles_and_curves_in_time(tmp_path,
     minutes = sorted(line.get_xdata()[0] for line in curves[2].lines)
     assert minutes == pytest.approx([2.5, 5.0])
     assert pd.read_csv(tmp_path / "results.csv")["train_seconds"].notna().all()
+
+
+def test_ablation_report_measures_against_quadq_fast(tmp_path):
+    """With QuadQ-fast in the report, P(X > algo) compares every other entry with QuadQ-fast, not the paper's QuadQ."""
+    for name, returns in [("quadq-fast", [5.0, 6.0, 7.0, 8.0]), ("quadq-fast-no-twin", [0.0, 1.0, 2.0, 3.0]),
+                          ("quadq", [0.0, 1.0, 2.0, 3.0]), ("sac", [9.0, 10.0, 11.0, 12.0])]:  # fmt: skip
+        for seed in (0, 1):
+            fake_compare_run(tmp_path, name, "LaneChange-v0", seed, [1.0] * 4, [1.0] * 4, **{"return": returns})
+    report.write_report(tmp_path)
+    md = (tmp_path / "report.md").read_text()
+    header = next(line for line in md.splitlines() if line.startswith("| algorithm")).split(" | ")
+    column = header.index("P(QuadQ-fast > algo) [95 % CI]")
+    assert "P(QuadQ > algo)" not in md
+    rows = {line.split(" | ")[0].lstrip("| "): line.split(" | ") for line in md.splitlines() if line.startswith("| ")}
+    assert rows["QuadQ-fast"][column] == "–"
+    assert rows[compare.ENTRIES["quadq-fast-no-twin"].label][column].startswith("1.00")  # fast wins every scenario
+    assert rows["QuadQ"][column].startswith("1.00")
+    assert rows["SAC"][column].startswith("0.00")
+    assert report.reference_entry(["quadq", "sac"]) == "quadq"

@@ -12,7 +12,8 @@ The comparison report of :mod:`~sb3_quadq.experiments.compare`: ``report.html``,
 - Final performance is measured on the last checkpoint's test episodes, which are the same scenarios for every run.
   rliable's score matrix is runs × tasks with the seeds as runs and the test scenarios as tasks: IQM and mean over
   all seed × scenario returns, 95 % CIs by stratified bootstrap (seeds resampled within each scenario), and the
-  probability of improvement P(QuadQ > X), the chance that on a test scenario a QuadQ seed beats a seed of X.
+  probability of improvement P(QuadQ > X), the chance that on a test scenario a QuadQ seed beats a seed of X
+  (QuadQ-fast's seeds where it ran: the ablations and baselines are measured against it).
 - The provenance: the commands, package versions, seeds and hardware.
 """
 
@@ -218,11 +219,19 @@ def steps_to_success(results: pd.DataFrame, threshold: float = SUCCESS_THRESHOLD
 # -- tables ----------------------------------------------------------------------------------------------------------
 
 
+def reference_entry(algos: list[str]) -> str:
+    """The entry the others are measured against by P(X > algo): QuadQ-fast when it ran (its ablations and the
+    baselines are compared with it), else the paper's QuadQ."""
+    return "quadq-fast" if "quadq-fast" in algos else "quadq"
+
+
 def final_table(env: str, results: pd.DataFrame, runs: pd.DataFrame, finals: dict[Run, pd.DataFrame]) -> pd.DataFrame:
     """The final-performance table of one env, one row per algorithm (formatted strings)."""
     env_results, env_runs = results[results["env"] == env], runs[runs["env"] == env]
     algos = [name for name in ENTRIES if name in set(env_runs["algo"])]
-    reference = score_matrix(finals, env, "quadq")
+    reference_algo = reference_entry(algos)
+    reference = score_matrix(finals, env, reference_algo)
+    improvement = f"P({ENTRIES[reference_algo].label} > algo) [95 % CI]"
     rows = []
     for algo in algos:
         scores = score_matrix(finals, env, algo)
@@ -245,10 +254,10 @@ def final_table(env: str, results: pd.DataFrame, runs: pd.DataFrame, finals: dic
             f"{_number(last['mean_abs_long_acc'].mean(), 2)} / {_number(last['mean_abs_lat_acc'].mean(), 2)}"
         )
         row["completion time [s]"] = _number(last["completion_time"].mean(), 1)
-        if reference is not None and scores is not None and algo != "quadq":
-            row["P(QuadQ > algo) [95 % CI]"] = _interval(*probability_of_improvement(reference, scores), digits=2)
+        if reference is not None and scores is not None and algo != reference_algo:
+            row[improvement] = _interval(*probability_of_improvement(reference, scores), digits=2)
         else:
-            row["P(QuadQ > algo) [95 % CI]"] = "–"
+            row[improvement] = "–"
         finished = env_results[(env_results["algo"] == algo) & env_results["seed"].isin(done["seed"])]
         has_success = finished["success_rate"].notna().any()
         reached = steps_to_success(finished) if len(last) and has_success else pd.Series(dtype=float)
@@ -547,8 +556,9 @@ def render_markdown(sections: list, runs: pd.DataFrame, info: dict[str, Any]) ->
 
 _STATISTICS_NOTE = (
     "Final performance is the last checkpoint's test episodes. IQM / mean of the test return with 95 % stratified-"
-    "bootstrap CIs (rliable; runs = seeds, tasks = the shared test scenarios); P(QuadQ > algo) is rliable's "
-    "probability of improvement over the same scenarios. Success, collision and timeout rates are means over the "
+    "bootstrap CIs (rliable; runs = seeds, tasks = the shared test scenarios); P(X > algo) is rliable's "
+    "probability of improvement over the same scenarios, X being QuadQ-fast where it ran and else QuadQ. Success, "
+    "collision and timeout rates are means over the "
     "seed × scenario episodes with 95 % stratified-bootstrap CIs (seeds resampled within each scenario); RMS jerk, "
     "accelerations and completion time (successful episodes) are means over seeds of the last checkpoint; the "
     "performance profiles are rliable's: the fraction of those episodes whose return exceeds τ, and the fraction of "
