@@ -420,7 +420,9 @@ def test_ablation_report_measures_against_quadq_fast(tmp_path):
     for name, returns in [("quadq-fast", [5.0, 6.0, 7.0, 8.0]), ("quadq-fast-no-twin", [0.0, 1.0, 2.0, 3.0]),
                           ("quadq", [0.0, 1.0, 2.0, 3.0]), ("sac", [9.0, 10.0, 11.0, 12.0])]:  # fmt: skip
         for seed in (0, 1):
-            fake_compare_run(tmp_path, name, "LaneChange-v0", seed, [1.0] * 4, [1.0] * 4, **{"return": returns})
+            seconds = {"quadq-fast": 60.0 + 60 * seed, "sac": 600.0}.get(name)  # the others: runs from before the clock
+            clock = {} if seconds is None else {"train_seconds": seconds}
+            fake_compare_run(tmp_path, name, "LaneChange-v0", seed, [1.0] * 4, [1.0] * 4, **{"return": returns}, **clock)
     report.write_report(tmp_path)
     md = (tmp_path / "report.md").read_text()
     header = next(line for line in md.splitlines() if line.startswith("| algorithm")).split(" | ")
@@ -432,3 +434,7 @@ def test_ablation_report_measures_against_quadq_fast(tmp_path):
     assert rows["QuadQ"][column].startswith("1.00")
     assert rows["SAC"][column].startswith("0.00")
     assert report.reference_entry(["quadq", "sac"]) == "quadq"
+    # Time to 90 % success on train.py's clock: the median over the seeds (1 and 2 min), unknown without the clock.
+    steps, minutes = header.index("steps to 90 % success"), header.index("train time to 90 % success [min]")
+    assert rows["QuadQ-fast"][steps] == "100 (2/2 seeds)" and rows["QuadQ-fast"][minutes] == "1.5 (2/2 seeds)"
+    assert rows["SAC"][minutes] == "10.0 (2/2 seeds)" and rows["QuadQ"][minutes] == "–"

@@ -209,10 +209,11 @@ def curve_estimates(curves: np.ndarray, seed: int = 0) -> tuple[np.ndarray, np.n
     return points["c"], intervals["c"][0], intervals["c"][1]
 
 
-def steps_to_success(results: pd.DataFrame, threshold: float = SUCCESS_THRESHOLD) -> pd.Series:
-    """Per seed, the env steps of the first checkpoint with a success rate ≥ ``threshold`` (NaN if never)."""
-    reached = results[results["success_rate"] >= threshold - 1e-9]
-    first = reached.groupby("seed")["timesteps"].min()
+def steps_to_success(results: pd.DataFrame, threshold: float = SUCCESS_THRESHOLD, column: str = "timesteps") -> pd.Series:
+    """Per seed, ``column`` (env steps, or ``"train_seconds"``: train.py's clock) at the first checkpoint with a success
+    rate ≥ ``threshold`` (NaN if never)."""
+    reached = results[results["success_rate"] >= threshold - 1e-9].sort_values("checkpoint")
+    first = reached.groupby("seed")[column].first()
     return first.reindex(sorted(results["seed"].unique()))
 
 
@@ -261,15 +262,23 @@ def final_table(env: str, results: pd.DataFrame, runs: pd.DataFrame, finals: dic
         finished = env_results[(env_results["algo"] == algo) & env_results["seed"].isin(done["seed"])]
         has_success = finished["success_rate"].notna().any()
         reached = steps_to_success(finished) if len(last) and has_success else pd.Series(dtype=float)
-        row["steps to 90 % success"] = (
-            "–" if reached.empty
-            else f"{reached.median():,.0f} ({reached.notna().sum()}/{len(reached)} seeds)" if reached.notna().any()
-            else f"not reached (0/{len(reached)} seeds)"
-        )  # fmt: skip
+        row["steps to 90 % success"] = _reached_cell(reached, lambda steps: f"{steps:,.0f}")
+        timed = "train_seconds" in finished and finished["train_seconds"].notna().all()
+        minutes = steps_to_success(finished, column="train_seconds") / 60 if len(reached) and timed else pd.Series(dtype=float)
+        row["train time to 90 % success [min]"] = _reached_cell(minutes, lambda m: f"{m:.1f}")
         row["wall-clock per run [min]"] = _number(done["wall_seconds"].mean() / 60, 1)
         row["train steps/s"] = _number(done["train_steps_per_s"].mean(), 0)
         rows.append(row)
     return pd.DataFrame(rows).fillna("–")  # an algorithm with no finished run has no final estimates yet
+
+
+def _reached_cell(reached: pd.Series, number) -> str:
+    """The median over the seeds that reached the threshold and how many did, ``"27,500 (4/5 seeds)"``."""
+    if reached.empty:
+        return "–"
+    if not reached.notna().any():
+        return f"not reached (0/{len(reached)} seeds)"
+    return f"{number(reached.median())} ({reached.notna().sum()}/{len(reached)} seeds)"
 
 
 def _rate_cell(indicators: np.ndarray | None, fallback: float) -> str:
@@ -565,8 +574,8 @@ _STATISTICS_NOTE = (
     "runs whose success rate exceeds τ. Curves in time use train.py's clock of the training (evaluation excluded), "
     "each checkpoint at the mean of its seeds' times. Success (commanded) counts only the "
     "episodes in which the decision module issued its command (all seeds pooled; commanded / all episodes in brackets), "
-    "since a lane change without a command is a success for a do-nothing policy; steps to 90 % success is the median over "
-    "the seeds that reached it. Learning-curve bands are 95 % bootstrap CIs over seeds."
+    "since a lane change without a command is a success for a do-nothing policy; steps to 90 % success (and train time to it, "
+    "train.py's clock) is the median over the seeds that reached it. Learning-curve bands are 95 % bootstrap CIs over seeds."
 )
 
 
