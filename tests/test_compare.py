@@ -65,6 +65,17 @@ def test_commands_of_the_ablations(tmp_path):
     assert no_pretrain[no_pretrain.index("-params") + 1 :] == ["gamma:0.99", "pretrain_steps:0"]
 
 
+
+@pytest.mark.parametrize("algo", ["ddpg", "td3", "sac"])
+def test_baseline_entries_at_quadqs_discount(tmp_path, algo):
+    settings = compare.Settings(500, 2, 3, {algo: str(ROOT / "zoo_configs" / f"{algo}.yml")}, [])
+    command = compare.train_command(compare.Run(f"{algo}-gamma-0.99", "LaneChange-v0", 1), tmp_path, settings)
+    assert command[command.index("--algo") + 1] == algo
+    assert command[command.index("--conf-file") + 1].endswith(f"zoo_configs/{algo}.yml")  # the committed config
+    assert command[command.index("-params") + 1 :] == ["gamma:0.99"]
+    assert compare.ENTRIES[f"{algo}-gamma-0.99"].label == f"{algo.upper()}, γ 0.99"
+
+
 FAST_CONFIG = ROOT / "zoo_configs" / "quadq_fast.yml"
 
 

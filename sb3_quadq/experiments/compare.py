@@ -14,6 +14,8 @@ Ablations of QuadQ are entries of ``--algos``: ``quadq-mlp`` (the plain MLP acti
 ``quadq-no-pretrain`` (``pretrain_steps: 0``); both start from QuadQ's config. ``quadq-fast`` is QuadQ with the
 sample-efficiency options on (``zoo_configs/quadq_fast.yml``), and each of ``quadq-fast-no-nstep``,
 ``quadq-fast-no-twin``, ``quadq-fast-1-gradient-step`` and ``quadq-fast-constant-noise`` turns one of them off.
+``ddpg-gamma-0.99``, ``td3-gamma-0.99`` and ``sac-gamma-0.99`` are the baselines' committed configs at QuadQ's
+discount, γ = 0.99 (their lane-change configs have 0.95).
 
 Rerunning the same command skips finished runs and retries the others: an interrupted run resumes from its last
 checkpoint (``train.py --resume``), a run with no checkpoint starts over. One failing run does not stop the others.
