@@ -7,7 +7,7 @@
 #   this file (all four options)       never (50-67 %: its traced left changes stop 0.4-1 m short), 20k, 5k
 #   without twin V (quadq-fast-no-twin) 5k, 5k, 10k          <- the pilot's best; last checkpoint 92, 94, 99 %
 #   quadq_tuned.yml (no option)         25k, 50k, 45k        last checkpoint 100, 100, 95 %
-#   SAC (zoo_configs/sac.yml, gamma 0.95 / 0.99)  55k, 60k / 30k, ...
+#   SAC (zoo_configs/sac.yml), gamma 0.95 / 0.99  55k, 60k / 30k, 45k, 35k
 #   seed 0 only: 1-step returns 45k, 1 gradient step never (51 %), constant noise 5k.
 # So on the lane change the options speed learning up about 5x in env steps (median 5k-12.5k against 45k), the
 # twin V heads look harmful rather than useful (the one seed that never got there had them), and seed 0 of the single-lever
