@@ -15,7 +15,7 @@ Ablations of QuadQ are entries of ``--algos``: ``quadq-mlp`` (the plain MLP acti
 sample-efficiency options on (``zoo_configs/quadq_fast.yml``), and each of ``quadq-fast-no-nstep``,
 ``quadq-fast-no-twin``, ``quadq-fast-1-gradient-step`` and ``quadq-fast-constant-noise`` turns one of them off.
 ``ddpg-gamma-0.99``, ``td3-gamma-0.99`` and ``sac-gamma-0.99`` are the baselines' committed configs at QuadQ's
-discount, γ = 0.99 (their lane-change configs have 0.95).
+discount, γ = 0.99 (their lane-change and ramp-merge configs have 0.95; the joint tasks' already 0.99).
 
 Rerunning the same command skips finished runs and retries the others: an interrupted run resumes from its last
 checkpoint (``train.py --resume``), a run with no checkpoint starts over. One failing run does not stop the others.

@@ -63,8 +63,8 @@ ENTRIES = {
     "ddpg": Entry("ddpg", "DDPG"),
     "td3": Entry("td3", "TD3"),
     "sac": Entry("sac", "SAC"),
-    # The baselines at QuadQ's discount: their committed lane-change configs have γ = 0.95, at which not changing
-    # lanes is the discounted optimum (docs/environments.md, "Discounting"); QuadQ's tuned configs have 0.99.
+    # The baselines at QuadQ's discount: their committed single-direction configs have γ = 0.95, at which not changing
+    # lanes is the lane change's discounted optimum (docs/environments.md, "Discounting"); QuadQ's tuned ones 0.99.
     **{
         f"{algo}-gamma-0.99": Entry(algo, f"{algo.upper()}, γ 0.99", overrides={"gamma": 0.99})
         for algo in ("ddpg", "td3", "sac")
