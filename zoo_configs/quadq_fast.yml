@@ -3,16 +3,15 @@
 #   python train.py --algo quadq --env RampMerge-v1 --conf-file zoo_configs/quadq_fast.yml
 #
 # MEASURED ON THE LANE CHANGE ONLY, in a pilot (docs/results/sample_efficiency_pilot: LaneChange-v0, 60k steps,
-# 12 x 100 checkpoints, 3 seeds; one seed for three of the ablations). First checkpoint at >= 90 % success, by seed:
-#   this file (all four options)       never (50-67 %: its traced left changes stop 0.4-1 m short), 20k, 5k
-#   without twin V (quadq-fast-no-twin) 5k, 5k, 10k          <- the pilot's best; last checkpoint 92, 94, 99 %
-#   quadq_tuned.yml (no option)         25k, 50k, 45k        last checkpoint 100, 100, 95 %
+# 12 x 100 checkpoints; one seed for three of the ablations). First checkpoint at >= 90 % success, by seed:
+#   this file (all four options)        never, 20k, 5k, 35k, 5k    last checkpoint 59, 99, 97, 99, 88 %
+#   without twin V (quadq-fast-no-twin) 5k, 5k, 10k, 5k, never     last checkpoint 92, 94, 99, 95, 71 %
+#   quadq_tuned.yml (no option)         25k, 50k, 45k              last checkpoint 100, 100, 95 %
 #   SAC (zoo_configs/sac.yml), gamma 0.95 / 0.99  55k, 60k / 30k, 45k, 35k
 #   seed 0 only: 1-step returns 45k, 1 gradient step never (51 %), constant noise 5k.
-# So on the lane change the options speed learning up about 5x in env steps (median 5k-12.5k against 45k), the
-# twin V heads look harmful rather than useful (the one seed that never got there had them), and seed 0 of the single-lever
-# ablations cannot separate a lever's effect from seed-to-seed chaos. The file is left as the pilot ran it, so its
-# ablation entries keep meaning what the pilot measured; the RampMerge-v1 entry is NOT MEASURED (nothing has run with
+# So on the lane change the options cut the steps to 90 % from a median 45k to 5k-12.5k on the seeds that get
+# there, but one seed in five of each variant never does (it settles on a policy that fails part of the changes);
+# with these seeds no single option can be credited. The RampMerge-v1 entry is NOT MEASURED (nothing has run with
 # it), and the 5-seed study of issue 16 on both tasks has not run.
 #
 # Each entry is the entry of zoo_configs/quadq_tuned.yml for the same env (its settings and budget, measured there),
