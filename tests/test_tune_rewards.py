@@ -1,6 +1,7 @@
 """Reward-weight tuning (``python -m sb3_quadq.experiments.tune_rewards``): tiny studies on SQLite and on a PostgreSQL
 server."""
 
+import json
 import math
 import os
 import signal
@@ -110,6 +111,41 @@ def test_pareto_front_and_knee():
     assert sorted(tune_rewards.pareto_front(infeasible, tune_rewards.trials_table(infeasible, {})) ["number"]) == [0, 1, 3]
 
 
+def test_importances_name_the_weight_that_drives_each_objective():
+    distributions = {name: optuna.distributions.FloatDistribution(0.01, 10.0, log=True) for name in ("action", "time")}
+    study = optuna.create_study(directions=["minimize"] * 3)
+    rng = np.random.default_rng(0)
+    for _ in range(30):
+        params = {name: float(10 ** rng.uniform(-2, 1)) for name in distributions}
+        # The jerk follows the action weight alone, the completion time the time weight alone; no collision anywhere.
+        metrics = {"collision_rate": 0.0, "rms_jerk": 1.0 / params["action"], "completion_time": 20 - math.log(params["time"]),
+                   "success_rate": 1.0}  # fmt: skip
+        study.add_trial(optuna.trial.create_trial(params=params, distributions=distributions, user_attrs=metrics,
+                                                  values=[metrics[key] for key in tune_rewards.OBJECTIVE_KEYS]))  # fmt: skip
+    frame = tune_rewards.importances(study)
+    assert list(frame.columns) == [*tune_rewards.OBJECTIVE_KEYS, "success_rate"] and list(frame.index) == ["action", "time"]
+    assert frame.loc["action", "rms_jerk"] > 0.9 and frame.loc["time", "completion_time"] > 0.9
+    assert frame["rms_jerk"].sum() == pytest.approx(1.0)
+    assert frame["collision_rate"].isna().all() and frame["success_rate"].isna().all()  # constant: nothing to explain
+    assert frame.equals(tune_rewards.importances(study))  # seeded
+    assert tune_rewards.importances(optuna.create_study(directions=["minimize"] * 3)).empty
+
+
+def test_paper_standing_lists_the_trials_that_dominate_it():
+    table = pd.DataFrame({"number": [0, 1, 2, 3, 4], "state": ["COMPLETE"] * 4 + ["FAIL"],
+                          "paper_weights": [True, False, False, False, False],
+                          "collision_rate": [0.0, 0.0, 0.0, 0.0, math.nan], "rms_jerk": [1.0, 0.5, 2.0, 0.2, math.nan],
+                          "completion_time": [10.0, 9.0, 5.0, 8.0, math.nan],
+                          "success_rate": [1.0, 1.0, 1.0, 0.5, math.nan]})  # fmt: skip
+    table["feasible"] = table["success_rate"] >= 0.8
+    front = table.iloc[[1, 2]]
+    standing = tune_rewards.paper_standing(table, front)
+    # Trial 3 is better on every objective but infeasible; trial 2 is faster but less comfortable.
+    assert standing == {"trial": 0, "collision_rate": 0.0, "rms_jerk": 1.0, "completion_time": 10.0, "success_rate": 1.0,
+                        "on_front": False, "dominated_by": [1]}  # fmt: skip
+    assert tune_rewards.paper_standing(table.assign(paper_weights=False), front) is None
+
+
 def test_storage_password_is_masked():
     url = "postgresql+psycopg2://tuner:s3cret@db.example:5432/tune"
     assert "s3cret" not in tune_rewards.mask_url(url)
@@ -167,6 +203,11 @@ def test_sqlite_study_end_to_end(tmp_path, conf_file):
     assert len(front) >= 1 and front["knee"].sum() == 1
     assert set(tune_rewards.OBJECTIVE_KEYS) <= set(front.columns) and "w_action" in front
     assert len(pd.read_csv(out / "trials.csv")) == 3
+    importance = pd.read_csv(out / "importances.csv", index_col="weight")
+    assert set(importance.index) == set(RAMP_MERGE_WEIGHTS) and "rms_jerk" in importance
+    summary = json.loads((out / "study.json").read_text())
+    paper = summary["paper_weights"]
+    assert paper["trial"] == 0 and paper["success_rate"] == study.trials[0].user_attrs["success_rate"]
     png = (out / "pareto_front.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 20_000
     snippet = yaml.safe_load((out / "config_trial_0.yml").read_text())

@@ -60,6 +60,9 @@ ENTRIES = {
     "quadq-fast-constant-noise": Entry(
         "quadq", "QuadQ-fast, constant noise", overrides={"exploration_noise_final_std": None}, conf_file=FAST
     ),
+    # quadq_tuned.yml's settings with the reward weights of the tuning study's knee point (docs/results/tuning): run
+    # it beside "quadq" with --conf-file quadq=zoo_configs/quadq_tuned.yml to compare the paper's weights with them.
+    "quadq-tuned-rewards": Entry("quadq", "QuadQ, tuned reward weights", conf_file="quadq_tuned_rewards.yml"),
     "ddpg": Entry("ddpg", "DDPG"),
     "td3": Entry("td3", "TD3"),
     "sac": Entry("sac", "SAC"),

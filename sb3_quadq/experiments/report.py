@@ -36,11 +36,13 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
+from gymnasium.envs.registration import load_env_creator
 
 from sb3_quadq import plots
+from sb3_quadq.envs import ENV_IDS
 from sb3_quadq.experiments.matrix import ENTRIES, RUN_FILE, Run, code_commit, read_run_file
 from sb3_quadq.experiments.results import markdown
-from sb3_quadq.run_folder import SUMMARY_COLUMNS, checkpoint_summary
+from sb3_quadq.run_folder import SUMMARY_COLUMNS, RunFolder, checkpoint_summary
 
 REPS = 2000  # bootstrap resamples
 SUCCESS_THRESHOLD = 0.9  # "env steps to first reach 90 % success"
@@ -93,7 +95,8 @@ def collect(out: Path) -> tuple[pd.DataFrame, pd.DataFrame, dict[Run, pd.DataFra
                 "wall_seconds": timing.get("wall_seconds", record.get("wall_seconds", np.nan)),
                 "train_steps_per_s": folder.train_steps_per_s if folder is not None else np.nan,
                 "eval_share": timing.get("eval_share", np.nan), "host": record.get("host"), "commit": record.get("commit"),
-                "command": record.get("command", "")}  # fmt: skip
+                "command": record.get("command", ""),
+                "reward_weights": reward_weights(folder, run.env) if folder is not None else "default"}  # fmt: skip
         run_rows.append(info)
         checkpoints = folder.checkpoints() if state is not None else {}
         if not checkpoints:
@@ -111,6 +114,30 @@ def collect(out: Path) -> tuple[pd.DataFrame, pd.DataFrame, dict[Run, pd.DataFra
         if info["status"] == "done":
             finals[run] = checkpoints[state["completed"]].sort_values("episode")
     return pd.DataFrame(rows), pd.DataFrame(run_rows), finals
+
+
+def reward_weights(folder: RunFolder, env: str) -> str:
+    """The reward weights a run trained and was tested with, as JSON; ``"default"`` where they are the env's own
+    (Table 1's), as for envs without weights."""
+    config = (folder.hyperparams(env).get("env_kwargs") or {}).get("config") or {}
+    weights = config.get("reward_weights")
+    if not weights:
+        return "default"
+    defaults = dict(load_env_creator(ENV_IDS[env]).default_config()["reward_weights"]) if env in ENV_IDS else {}
+    merged = {**defaults, **weights}
+    return "default" if merged == defaults else json.dumps(merged, sort_keys=True)
+
+
+def other_reward_entries(env: str, runs: pd.DataFrame) -> set[str]:
+    """The entries of ``env`` whose reward weights differ from the reference entry's: their returns are on another
+    scale, so the return columns, P(X > algo) and the return curves and profile leave them out."""
+    env_runs = runs[runs["env"] == env] if len(runs) else runs
+    if env_runs.empty or "reward_weights" not in env_runs:
+        return set()
+    weights = env_runs.groupby("algo")["reward_weights"].first()
+    reference = reference_entry(list(weights.index))
+    reference_weights = weights.get(reference, "default")
+    return {algo for algo, value in weights.items() if value != reference_weights}
 
 
 def _column(episodes: pd.DataFrame, name: str) -> pd.Series:
@@ -227,9 +254,11 @@ def reference_entry(algos: list[str]) -> str:
 
 
 def final_table(env: str, results: pd.DataFrame, runs: pd.DataFrame, finals: dict[Run, pd.DataFrame]) -> pd.DataFrame:
-    """The final-performance table of one env, one row per algorithm (formatted strings)."""
+    """The final-performance table of one env, one row per algorithm (formatted strings); an entry with other reward
+    weights than the reference's is marked †, without return cells."""
     env_results, env_runs = results[results["env"] == env], runs[runs["env"] == env]
     algos = [name for name in ENTRIES if name in set(env_runs["algo"])]
+    other_reward = other_reward_entries(env, runs)
     reference_algo = reference_entry(algos)
     reference = score_matrix(finals, env, reference_algo)
     improvement = f"P({ENTRIES[reference_algo].label} > algo) [95 % CI]"
@@ -240,7 +269,10 @@ def final_table(env: str, results: pd.DataFrame, runs: pd.DataFrame, finals: dic
         done = algo_runs[algo_runs["status"] == "done"]
         last = env_results[env_results["algo"] == algo].sort_values("checkpoint").groupby("seed").tail(1)
         last = last[last["seed"].isin(done["seed"])]
-        row = {"algorithm": ENTRIES[algo].label, "runs done": f"{len(done)}/{len(algo_runs)}"}
+        row = {"algorithm": ENTRIES[algo].label + (" †" if algo in other_reward else ""),
+               "runs done": f"{len(done)}/{len(algo_runs)}"}
+        if algo in other_reward:
+            scores = None  # returns of another reward: no return cells, no P(X > algo)
         if scores is not None:
             estimates = final_estimates(scores)
             row["IQM return [95 % CI]"] = _interval(*estimates["iqm"])
@@ -316,11 +348,11 @@ def _number(value: float, digits: int) -> str:
 # -- figures ---------------------------------------------------------------------------------------------------------
 
 
-def plot_curves(env: str, results: pd.DataFrame, path: Path) -> Path:
+def plot_curves(env: str, results: pd.DataFrame, path: Path, other_reward: set[str] = frozenset()) -> Path:
     """
     Mean test return and success rate per checkpoint, one line per algorithm, 95 % CI over seeds shaded: against
     env steps (sample efficiency) and against train.py's training clock (time efficiency, the evaluation excluded;
-    each checkpoint at the mean over seeds of its time).
+    each checkpoint at the mean over seeds of its time). Entries in ``other_reward`` have success curves only.
     """
     fig, axes = plt.subplots(2, 2, figsize=(13, 9.2))
     env_results = results[results["env"] == env]
@@ -350,6 +382,8 @@ def plot_curves(env: str, results: pd.DataFrame, path: Path) -> Path:
             minutes = clock.mean(axis=0).to_numpy() / 60
         label = f"{ENTRIES[algo].label} ({len(table)} seeds)"
         for col, column, scale, _ in panels:
+            if column == "return_mean" and algo in other_reward:
+                continue
             mean, low, high = curve_estimates(scale * table[column].to_numpy())
             for ax, x in ((axes[0, col], steps), (axes[1, col], minutes)):
                 if x is None or np.isnan(x).all():
@@ -375,10 +409,13 @@ def _label_curves(axes: np.ndarray) -> None:
             ax.legend(fontsize="small")
 
 
-def plot_profiles(env: str, finals: dict[Run, pd.DataFrame], path: Path, seed: int = 0) -> Path | None:
+def plot_profiles(
+    env: str, finals: dict[Run, pd.DataFrame], path: Path, seed: int = 0, other_reward: set[str] = frozenset()
+) -> Path | None:
     """
     rliable's performance profiles at the last checkpoint: the fraction of seed × scenario episodes whose test return
-    exceeds τ, and the fraction of runs whose success rate exceeds τ; 95 % stratified-bootstrap CIs shaded.
+    exceeds τ (entries in ``other_reward`` left out), and the fraction of runs whose success rate exceeds τ; 95 %
+    stratified-bootstrap CIs shaded.
     """
     from rliable import library as rly
     from rliable import plot_utils
@@ -386,13 +423,15 @@ def plot_profiles(env: str, finals: dict[Run, pd.DataFrame], path: Path, seed: i
     algos = [name for name in ENTRIES if score_matrix(finals, env, name) is not None]
     if not algos:
         return None
-    returns = {ENTRIES[a].label: score_matrix(finals, env, a) for a in algos}
+    returns = {ENTRIES[a].label: score_matrix(finals, env, a) for a in algos if a not in other_reward}
     successes = {ENTRIES[a].label: score_matrix(finals, env, a, "success") for a in algos}
     successes = {label: s.mean(axis=1, keepdims=True) for label, s in successes.items() if not np.isnan(s).any()}
     fig, axes = plt.subplots(1, 2, figsize=(13, 4.6))
-    everything = np.concatenate([r.ravel() for r in returns.values()])
-    profiles = [(axes[0], returns, np.linspace(everything.min(), everything.max(), 101), "test return (τ)",
-                 "fraction of episodes with return > τ")]  # fmt: skip
+    profiles = []
+    if returns:
+        everything = np.concatenate([r.ravel() for r in returns.values()])
+        profiles.append((axes[0], returns, np.linspace(everything.min(), everything.max(), 101), "test return (τ)",
+                         "fraction of episodes with return > τ"))  # fmt: skip
     if successes:
         profiles.append((axes[1], successes, np.linspace(0, 1, 101), "success rate of a run (τ)",
                          "fraction of runs with success > τ"))  # fmt: skip
@@ -499,9 +538,10 @@ def write_report(out: str | Path) -> list[Path]:
     sections = []
     for env in sorted(set(runs["env"])) if len(runs) else []:
         figures = []
+        other_reward = other_reward_entries(env, runs)
         if (results["env"] == env).any():
-            figures.append(plot_curves(env, results, out / "figures" / f"{env}_curves.png"))
-        profiles = plot_profiles(env, finals, out / "figures" / f"{env}_profiles.png")
+            figures.append(plot_curves(env, results, out / "figures" / f"{env}_curves.png", other_reward))
+        profiles = plot_profiles(env, finals, out / "figures" / f"{env}_profiles.png", other_reward=other_reward)
         fig6 = plot_last_checkpoints(env, out, [r for r in all_runs if r in finals], out / "figures" / f"{env}_fig6.png")
         figures += [figure for figure in (profiles, fig6) if figure is not None]
         written += figures
@@ -525,6 +565,10 @@ def settings_lines(info: dict[str, Any], runs: pd.DataFrame) -> list[str]:
         *excluded_lines(runs),
         "Zoo configs: " + ", ".join(f"{algo}: `{path}`" for algo, path in settings.get("conf_files", {}).items()) + ".",
     ]
+    if len(runs) and "reward_weights" in runs:
+        weights = runs.groupby(["algo", "env"], sort=False)["reward_weights"].first()
+        lines += [f"Reward weights of {ENTRIES[algo].label} on {env}: `{value}` (entries not listed: the env's, Table 1's)."
+                  for (algo, env), value in weights.items() if value != "default"]  # fmt: skip
     if settings.get("hyperparams"):
         lines.append("Overrides for every run (`-params`): " + ", ".join(f"`{h}`" for h in settings["hyperparams"]) + ".")
     return lines
@@ -575,7 +619,10 @@ _STATISTICS_NOTE = (
     "each checkpoint at the mean of its seeds' times. Success (commanded) counts only the "
     "episodes in which the decision module issued its command (all seeds pooled; commanded / all episodes in brackets), "
     "since a lane change without a command is a success for a do-nothing policy; steps to 90 % success (and train time to it, "
-    "train.py's clock) is the median over the seeds that reached it. Learning-curve bands are 95 % bootstrap CIs over seeds."
+    "train.py's clock) is the median over the seeds that reached it. Learning-curve bands are 95 % bootstrap CIs over seeds. "
+    "An entry marked † trained and was tested with other reward weights than X (listed above): its returns are on another "
+    "scale, so it has no return cells, no P(X > algo), no return curve and no return profile; compare it by the rates, "
+    "the RMS jerk and the completion time, which do not depend on the weights."
 )
 
 

@@ -30,7 +30,9 @@ Written in ``--out``: ``pareto_front.csv`` and ``pareto_front.png`` (the feasibl
 ``study.best_trials``; the non-dominated ones among all completed trials when none is feasible or with
 ``--scalarize``, whose ``best_trials`` is its single best; the figure is ours, not ``optuna.visualization``'s
 ``plot_pareto_front``, to mark the paper's weights and the exported trial on each pair of objectives),
-``trials.csv`` (every trial, with its error if it failed), ``study.json`` (settings, storage URL without password),
+``trials.csv`` (every trial, with its error if it failed), ``importances.csv`` (Optuna's fANOVA importance of each
+weight for each objective and for the success rate), ``study.json`` (settings, storage URL without password, and
+where the paper's weights sit: their metrics, on the front or not, the trials that dominate them),
 ``config_trial_<N>.yml`` (the zoo config of ``--export N`` or by default the knee point of the front, or the best
 trial with ``--scalarize``) and ``trials/<N>/`` (each trial's run folder, config and ``train.log``).
 """
@@ -529,6 +531,47 @@ def export_trial(study: optuna.Study, number: int, args: argparse.Namespace, bas
     return path
 
 
+#: What the importances explain: the objectives and the constraint's success rate.
+IMPORTANCE_TARGETS = (*OBJECTIVE_KEYS, "success_rate")
+
+
+def importances(study: optuna.Study, seed: int = 0) -> pd.DataFrame:
+    """Optuna's fANOVA importance of each weight for each objective and for the success rate, over the completed
+    trials (``optuna.importance.get_param_importances``, seeded): one row per weight, one column per target, each
+    column summing to 1. A target that does not vary over the trials (e.g. no collision in any) has no variance to
+    explain: its column is NaN, as it is with fewer than two completed trials."""
+    done = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
+    names = sorted({name for trial in done for name in trial.params})
+    frame = pd.DataFrame(np.nan, index=pd.Index(names, name="weight"), columns=list(IMPORTANCE_TARGETS))
+    for key in IMPORTANCE_TARGETS:
+        values = [trial.user_attrs.get(key, math.nan) for trial in done]
+        if len(done) < 2 or not np.all(np.isfinite(values)) or np.ptp(values) == 0:
+            continue
+        evaluator = optuna.importance.FanovaImportanceEvaluator(seed=seed)
+        scores = optuna.importance.get_param_importances(
+            study, evaluator=evaluator, target=lambda trial, key=key: trial.user_attrs[key], normalize=True
+        )
+        frame[key] = pd.Series(scores)
+    return frame
+
+
+def paper_standing(table: pd.DataFrame, front: pd.DataFrame) -> dict[str, Any] | None:
+    """Where the paper's weights sit: their trial, its metrics, whether it is on the front, and the completed
+    feasible trials that dominate it (no worse on every objective, better on one); ``None`` without that trial."""
+    done = table[table["state"] == "COMPLETE"] if "success_rate" in table else table.iloc[0:0]
+    paper = done[done["paper_weights"].astype(bool)]
+    if paper.empty:
+        return None
+    row = paper.iloc[0]
+    point = row[list(OBJECTIVE_KEYS)].to_numpy(dtype=float)
+    others = done[done["feasible"].astype(bool)] if "feasible" in done else done
+    values = others[list(OBJECTIVE_KEYS)].to_numpy(dtype=float)
+    dominates = np.all(values <= point, axis=1) & np.any(values < point, axis=1)
+    return {"trial": int(row["number"]), **{key: float(row[key]) for key in (*OBJECTIVE_KEYS, "success_rate")},
+            "on_front": bool(front["number"].eq(row["number"]).any()) if not front.empty else False,
+            "dominated_by": [int(n) for n in others["number"][dominates]]}  # fmt: skip
+
+
 def plot_front(
     table: pd.DataFrame, front: pd.DataFrame, chosen: int | None, chosen_label: str, path: Path, title: str
 ) -> None:
@@ -572,7 +615,8 @@ def plot_front(
 
 
 def write_outputs(study: optuna.Study, args: argparse.Namespace, base: dict[str, Any]) -> None:
-    """``trials.csv``, ``pareto_front.csv``, ``pareto_front.png``, ``study.json`` and the exported config."""
+    """``trials.csv``, ``pareto_front.csv``, ``pareto_front.png``, ``importances.csv``, ``study.json`` (with where the
+    paper's weights sit) and the exported config."""
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     table = trials_table(study, paper_weights(args.env))
@@ -588,12 +632,14 @@ def write_outputs(study: optuna.Study, args: argparse.Namespace, base: dict[str,
     label = "--export" if args.export is not None else ("best" if args.scalarize else "knee point")
     plot_front(table, front, chosen, label, out / "pareto_front.png", title)
     exported = export_trial(study, chosen, args, base) if chosen is not None else None
+    importances(study).to_csv(out / "importances.csv")
     summary = {"study_name": args.study_name, "storage": mask_url(args.storage), **study_settings(args),
                "ranges": {name: list(bounds) for name, bounds in args.ranges.items()},
                "states": table["state"].value_counts().to_dict() if not table.empty else {},
-               "exported_trial": chosen, "exported_config": str(exported) if exported else None}  # fmt: skip
+               "exported_trial": chosen, "exported_config": str(exported) if exported else None,
+               "paper_weights": paper_standing(table, front)}  # fmt: skip
     (out / "study.json").write_text(json.dumps(summary, indent=2))
-    print(f"Outputs in {out}: pareto_front.csv, pareto_front.png, trials.csv, study.json"
+    print(f"Outputs in {out}: pareto_front.csv, pareto_front.png, trials.csv, importances.csv, study.json"
           + (f", {exported.name} (trial {chosen})" if exported else ""), flush=True)  # fmt: skip
 
 
