@@ -85,6 +85,26 @@ def test_summary_counts_unfinished_episodes_at_the_time_limit():
     assert summary["min_gap"] == 0.0
     weights = {"collision_rate": 1.0, "rms_jerk": 2.0, "completion_time": 1.0}
     assert tune_rewards.scalarized(summary, weights, 40.0) == pytest.approx(0.25 + 2.0 + 25.5 / 40)
+    # A lane-keeping episode (no command, a success without a completion time) poses no task: it is left out of the
+    # completion time, not counted as the time limit.
+    lane_change = pd.concat([rows, rows.iloc[[0]].assign(completion_time=math.nan)], ignore_index=True)
+    lane_change["commanded"] = [1.0, 1.0, 1.0, 1.0, 0.0]
+    summary = tune_rewards.summarize_checkpoint(lane_change, duration=40.0)
+    assert summary["completion_time"] == pytest.approx((10 + 12 + 40 + 40) / 4) and summary["success_rate"] == 0.6
+    assert math.isnan(tune_rewards.summarize_checkpoint(lane_change.iloc[[4]], 40.0)["completion_time"])
+
+
+def test_a_study_with_the_earlier_completion_time_is_not_continued():
+    settings = {"env": "LaneChange-v0", "n_timesteps": 200, "completion_time": tune_rewards.COMPLETION_TIME}
+    study = optuna.create_study(study_name="old")
+    for key, value in settings.items():
+        study.set_user_attr(key, value)
+    tune_rewards.check_settings(study, settings)  # the same settings: continued
+    tune_rewards.check_settings(optuna.create_study(), settings)  # nothing recorded yet: another worker is creating it
+    earlier = optuna.create_study(study_name="earlier")
+    earlier.set_user_attr("env", "LaneChange-v0")  # settings recorded, but not the completion time's definition
+    with pytest.raises(SystemExit, match="study 'earlier' was made by an earlier tuner whose completion time"):
+        tune_rewards.check_settings(earlier, settings)
 
 
 def test_pareto_front_and_knee():

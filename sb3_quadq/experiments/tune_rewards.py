@@ -16,8 +16,9 @@ all minimised:
 - safety: ``collision_rate``, the share of test episodes that ended in a collision;
 - comfort: ``rms_jerk`` [m/s³], the mean over test episodes of the RMS jerk (lateral for the lane change,
   longitudinal for the ramp merge);
-- efficiency: ``completion_time`` [s], the mean time to complete the task, an episode that did not complete it
-  counting as the time limit (``duration``).
+- efficiency: ``completion_time`` [s], the mean time to complete the task over the episodes that pose it (all but the
+  lane change's lane-keeping ones, which have no command), an episode that did not complete it counting as the time
+  limit (``duration``).
 
 The success rate is a constraint, ``success_rate >= --min-success`` (``Trial.set_constraint``, Optuna 5: feasible
 trials dominate infeasible ones in NSGA-II, and TPE models the constraint with ``--scalarize``).
@@ -70,6 +71,9 @@ OBJECTIVES = (
 OBJECTIVE_KEYS = tuple(key for key, *_ in OBJECTIVES)
 #: Default sampling range: the paper's weight divided / multiplied by this factor.
 RANGE_FACTOR = 10.0
+#: What the completion time is averaged over; a study's record of it (studies before it averaged over every episode,
+#: a lane-keeping one counting as the time limit).
+COMPLETION_TIME = "episodes that pose the task"
 POLL_SECONDS = 0.5
 SCHEMA_RETRIES = 5
 
@@ -221,16 +225,19 @@ def summarize_checkpoint(rows: pd.DataFrame, duration: float) -> dict[str, float
     """The tuning metrics of one checkpoint's test episodes.
 
     :param rows: the checkpoint's rows of ``checkpoint_metrics.csv``
-    :param duration: the episode time limit [s], the completion time of an episode that did not complete the task
+    :param duration: the episode time limit [s], the completion time of an episode that did not complete the task;
+        the completion time is the mean over the episodes that pose the task (the lane change's commanded ones)
     :return: the objectives, ``success_rate`` and the other driving metrics (means over episodes; min_gap and
         min_ttc: the smallest over episodes)
     """
     success = rows["is_success"].astype(float).fillna(0.0)
     completion = rows["completion_time"].astype(float).where(success > 0.5, duration).fillna(duration)
+    # A lane-keeping episode (no command) poses no task to complete: it has no completion time.
+    posed = rows["commanded"].astype(float).fillna(1.0) > 0.5 if "commanded" in rows else success.notna()
     summary = {
         "collision_rate": float(rows["crashed"].astype(float).fillna(0.0).mean()),
         "rms_jerk": float(rows["rms_jerk"].astype(float).mean()),
-        "completion_time": float(completion.mean()),
+        "completion_time": float(completion[posed].mean()) if posed.any() else math.nan,
         "success_rate": float(success.mean()),
         "mean_return": float(rows["return"].astype(float).mean()),
         "mean_abs_long_acc": float(rows["mean_abs_long_acc"].astype(float).mean()),
@@ -366,7 +373,7 @@ def study_settings(args: argparse.Namespace) -> dict[str, Any]:
     """What must not change when a study is continued (trials are only comparable under the same settings)."""
     return {"env": args.env, "algo": args.algo, "n_timesteps": args.n_timesteps, "scalarize": args.scalarize,
             "n_checkpoints": args.n_checkpoints, "checkpoint_episodes": args.checkpoint_episodes, "seed": args.seed,
-            "min_success": args.min_success}  # fmt: skip
+            "min_success": args.min_success, "completion_time": COMPLETION_TIME}  # fmt: skip
 
 
 def set_success_constraint(trial: optuna.Trial, success_rate: float, min_success: float) -> None:
@@ -442,6 +449,10 @@ def recover_finished_trials(study: optuna.Study, args: argparse.Namespace) -> No
 def check_settings(study: optuna.Study, settings: dict[str, Any]) -> None:
     """:raises SystemExit: when the command does not match the study it continues."""
     recorded = study.user_attrs
+    if "env" in recorded and "completion_time" not in recorded:
+        raise SystemExit(f"tune_rewards: error: study {study.study_name!r} was made by an earlier tuner whose completion "
+                         "time counted every lane-keeping episode as the time limit; its trials cannot be continued with "
+                         "the current objective: choose another --study-name")  # fmt: skip
     # Attributes not yet written: another worker is creating the study right now.
     different = {key: recorded[key] for key, value in settings.items() if key in recorded and recorded[key] != value}
     if different:
