@@ -454,11 +454,12 @@ def test_ablation_report_measures_against_quadq_fast(tmp_path):
 def test_an_entry_with_other_reward_weights_is_compared_by_the_weight_free_measures(tmp_path, monkeypatch):
     """The tuned-reward entry's returns are on another scale: no return cells, P, return curve or return profile."""
     weights = {"lateral_deviation": 0.1, "action": 0.2, "yaw_rate": 3.0, "time": 0.01}
-    for name in ("quadq", "quadq-tuned-rewards"):
+    for name in ("quadq", "quadq-rewards-comfort"):
         for seed in (0, 1):
             fake_compare_run(tmp_path, name, "LaneChange-v0", seed, [1.0, 1.0, 0.0, 1.0], [1.0] * 4)
     for seed in (0, 1):  # what the RL Zoo records of the tuned entry's config
-        run_dir = compare.Run("quadq-tuned-rewards", "LaneChange-v0", seed).log_folder(tmp_path) / "quadq" / "LaneChange-v0_1"
+        run = compare.Run("quadq-rewards-comfort", "LaneChange-v0", seed)
+        run_dir = run.log_folder(tmp_path) / "quadq" / "LaneChange-v0_1"
         (run_dir / "LaneChange-v0").mkdir()
         config = {"env_kwargs": {"config": {"reward_weights": weights}}}
         (run_dir / "LaneChange-v0" / "config.yml").write_text(yaml.dump(config))
@@ -469,18 +470,18 @@ def test_an_entry_with_other_reward_weights_is_compared_by_the_weight_free_measu
     md = (tmp_path / "report.md").read_text()
     header = next(line for line in md.splitlines() if line.startswith("| algorithm")).split(" | ")
     rows = {line.split(" | ")[0].lstrip("| "): line.split(" | ") for line in md.splitlines() if line.startswith("| ")}
-    tuned = rows["QuadQ, tuned reward weights †"]
+    tuned = rows["QuadQ, front's comfort weights †"]
     for column in ("IQM return [95 % CI]", "mean return [95 % CI]", "P(QuadQ > algo) [95 % CI]"):
         assert tuned[header.index(column)] == "–"
     assert rows["QuadQ"][header.index("IQM return [95 % CI]")] != "–"
     assert tuned[header.index("success [95 % CI]")] == "75 % [75, 75]"  # the weight-free measures stay
-    assert f"Reward weights of QuadQ, tuned reward weights on LaneChange-v0: `{json.dumps(weights, sort_keys=True)}`" in md
+    assert f"Reward weights of QuadQ, front's comfort weights on LaneChange-v0: `{json.dumps(weights, sort_keys=True)}`" in md
     assert "An entry marked †" in md
     curves, profiles = figures["LaneChange-v0_curves.png"].axes, figures["LaneChange-v0_profiles.png"].axes
     assert len(curves[0].lines) == 1 and len(curves[1].lines) == 2  # return: QuadQ alone; success: both
     assert len(profiles[0].lines) == 1 and len(profiles[1].lines) == 2
     # The same weights as the env's, written out, are the env's.
-    folder = compare.Run("quadq-tuned-rewards", "LaneChange-v0", 0).run_folder(tmp_path)
+    folder = compare.Run("quadq-rewards-comfort", "LaneChange-v0", 0).run_folder(tmp_path)
     paper = {"lateral_deviation": 0.05, "action": 0.5, "yaw_rate": 2.0, "time": 0.05}
     (folder.path / "LaneChange-v0" / "config.yml").write_text(yaml.dump({"env_kwargs": {"config": {"reward_weights": paper}}}))
     assert report.reward_weights(folder, "LaneChange-v0") == "default"

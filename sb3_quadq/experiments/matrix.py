@@ -60,9 +60,10 @@ ENTRIES = {
     "quadq-fast-constant-noise": Entry(
         "quadq", "QuadQ-fast, constant noise", overrides={"exploration_noise_final_std": None}, conf_file=FAST
     ),
-    # quadq_tuned.yml's settings with the reward weights of the tuning study's knee point (docs/results/tuning): run
-    # it beside "quadq" with --conf-file quadq=zoo_configs/quadq_tuned.yml to compare the paper's weights with them.
-    "quadq-tuned-rewards": Entry("quadq", "QuadQ, tuned reward weights", conf_file="quadq_tuned_rewards.yml"),
+    # quadq_tuned.yml's settings with reward weights from the tuning study's Pareto front (docs/results/tuning): run
+    # them beside "quadq" with --conf-file quadq=zoo_configs/quadq_tuned.yml to compare the paper's weights with them.
+    "quadq-rewards-comfort": Entry("quadq", "QuadQ, front's comfort weights", conf_file="quadq_rewards_comfort.yml"),
+    "quadq-rewards-fast": Entry("quadq", "QuadQ, front's fast weights", conf_file="quadq_rewards_fast.yml"),
     "ddpg": Entry("ddpg", "DDPG"),
     "td3": Entry("td3", "TD3"),
     "sac": Entry("sac", "SAC"),
