@@ -3,7 +3,7 @@
 #
 # LaneChange-v0: trial 25 of study quadq-tuned-LaneChange-v0-rewards-v2 (40 trials of 50k steps, seed 0, the last
 # checkpoint's 100 test scenarios). The front's next point faster than the paper's weights: completion time 3.2 s
-# against 3.5 s, RMS jerk 1.22 m/s³ against 0.93, 100 % success (the points beyond it gain 0.6 s for +0.8 m/s³).
+# against 3.5 s, RMS jerk 1.22 m/s³ against 0.93, 100 % success (the points beyond it gain 0.5-0.6 s for +0.8 m/s³).
 # The knee point of that front is the paper's Table 1 weights themselves (trial 0; the "quadq" entry with quadq_tuned.yml).
 # RampMerge-v1: no study has run yet.
 LaneChange-v0:
