@@ -83,7 +83,9 @@ def test_test_episodes_shared_between_workers_are_the_same_episodes():
     rows_one, _ = run_test_episodes(model, make_env, seeds, n_envs=4)
     rows_two, _ = run_test_episodes(model, make_env, seeds, n_envs=4, n_workers=3)
     assert [r["length"] for r in rows_one] == [r["length"] for r in rows_two]
-    assert np.allclose([r["return"] for r in rows_one], [r["return"] for r in rows_two], rtol=1e-6)
+    assert [r["termination_reason"] for r in rows_one] == [r["termination_reason"] for r in rows_two]
+    # The batches' rounding grows through 100-300 closed-loop steps: up to 5e-6 relative on an AMD EPYC (no AVX-512).
+    assert np.allclose([r["return"] for r in rows_one], [r["return"] for r in rows_two], rtol=1e-4)
 
 
 def test_a_model_off_the_cpu_is_tested_in_this_process():
