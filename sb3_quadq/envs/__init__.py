@@ -11,7 +11,7 @@
 Entry points are import strings, so ``SubprocVecEnv`` workers and the RL Zoo (``--gym-packages sb3_quadq``) find them.
 """
 
-from gymnasium.envs.registration import register, registry
+from gymnasium.envs.registration import load_env_creator, register, registry
 
 from sb3_quadq.envs.lane_change import LaneChangeEnv
 from sb3_quadq.envs.lane_change_joint import LaneChangeJointEnv
@@ -31,6 +31,13 @@ for _env_id, _entry_point in ENV_IDS.items():
     if _env_id not in registry:  # importing twice (or reloading) must not register twice
         register(id=_env_id, entry_point=_entry_point)
 
+
+
+def default_reward_weights(env_id: str) -> dict[str, float]:
+    """A task's default reward weights, the paper's Table 1 values (its env class's default config)."""
+    return dict(load_env_creator(ENV_IDS[env_id]).default_config()["reward_weights"])
+
+
 __all__ = [
     "ENV_IDS",
     "METRIC_KEYS",
@@ -40,4 +47,5 @@ __all__ = [
     "RampMergeEnv",
     "RampMergeJointEnv",
     "RampMergeV0Env",
+    "default_reward_weights",
 ]

@@ -36,10 +36,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
-from gymnasium.envs.registration import load_env_creator
 
 from sb3_quadq import plots
-from sb3_quadq.envs import ENV_IDS
+from sb3_quadq.envs import ENV_IDS, default_reward_weights
 from sb3_quadq.experiments.matrix import ENTRIES, RUN_FILE, Run, code_commit, read_run_file
 from sb3_quadq.experiments.results import markdown
 from sb3_quadq.run_folder import SUMMARY_COLUMNS, RunFolder, checkpoint_summary
@@ -123,7 +122,7 @@ def reward_weights(folder: RunFolder, env: str) -> str:
     weights = config.get("reward_weights")
     if not weights:
         return "default"
-    defaults = dict(load_env_creator(ENV_IDS[env]).default_config()["reward_weights"]) if env in ENV_IDS else {}
+    defaults = default_reward_weights(env) if env in ENV_IDS else {}
     merged = {**defaults, **weights}
     return "default" if merged == defaults else json.dumps(merged, sort_keys=True)
 

@@ -57,7 +57,7 @@ import yaml
 from gymnasium.envs.registration import load_env_creator
 from optuna.trial import TrialState
 
-from sb3_quadq.envs import ENV_IDS
+from sb3_quadq.envs import ENV_IDS, default_reward_weights
 from sb3_quadq.experiments import processes
 from sb3_quadq.run_folder import RunFolder
 from sb3_quadq.zoo import default_config_file
@@ -87,7 +87,7 @@ class TrialFailed(RuntimeError):
 
 def paper_weights(env_id: str) -> dict[str, float]:
     """The paper's Table 1 weights of an env (its default ``reward_weights``)."""
-    return dict(load_env_creator(ENV_IDS[env_id]).default_config()["reward_weights"])
+    return default_reward_weights(env_id)
 
 
 def default_ranges(env_id: str) -> dict[str, tuple[float, float]]:
