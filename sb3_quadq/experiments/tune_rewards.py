@@ -479,13 +479,14 @@ def trials_table(study: optuna.Study, paper: dict[str, float]) -> pd.DataFrame:
     return frame
 
 
+def dominating(points: np.ndarray, point: np.ndarray) -> np.ndarray:
+    """Mask of the rows that dominate ``point``: no worse in every column, better in one (all minimised)."""
+    return np.all(points <= point, axis=1) & np.any(points < point, axis=1)
+
+
 def non_dominated(points: np.ndarray) -> np.ndarray:
     """Mask of the rows not dominated by another row (all columns minimised)."""
-    keep = np.ones(len(points), dtype=bool)
-    for i, point in enumerate(points):
-        dominated_by = np.all(points <= point, axis=1) & np.any(points < point, axis=1)
-        keep[i] = not dominated_by.any()
-    return keep
+    return np.array([not dominating(points, point).any() for point in points], dtype=bool)
 
 
 def pareto_front(study: optuna.Study, table: pd.DataFrame) -> pd.DataFrame:
@@ -576,8 +577,7 @@ def paper_standing(table: pd.DataFrame, front: pd.DataFrame) -> dict[str, Any] |
     row = paper.iloc[0]
     point = row[list(OBJECTIVE_KEYS)].to_numpy(dtype=float)
     others = done[done["feasible"].astype(bool)] if "feasible" in done else done
-    values = others[list(OBJECTIVE_KEYS)].to_numpy(dtype=float)
-    dominates = np.all(values <= point, axis=1) & np.any(values < point, axis=1)
+    dominates = dominating(others[list(OBJECTIVE_KEYS)].to_numpy(dtype=float), point)
     return {"trial": int(row["number"]), **{key: float(row[key]) for key in (*OBJECTIVE_KEYS, "success_rate")},
             "on_front": bool(front["number"].eq(row["number"]).any()) if not front.empty else False,
             "dominated_by": [int(n) for n in others["number"][dominates]]}  # fmt: skip
