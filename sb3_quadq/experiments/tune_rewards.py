@@ -233,7 +233,7 @@ def summarize_checkpoint(rows: pd.DataFrame, duration: float) -> dict[str, float
     success = rows["is_success"].astype(float).fillna(0.0)
     completion = rows["completion_time"].astype(float).where(success > 0.5, duration).fillna(duration)
     # A lane-keeping episode (no command) poses no task to complete: it has no completion time.
-    posed = rows["commanded"].astype(float).fillna(1.0) > 0.5 if "commanded" in rows else success.notna()
+    posed = rows["commanded"].astype(float).fillna(1.0) > 0.5 if "commanded" in rows else pd.Series(True, rows.index)
     summary = {
         "collision_rate": float(rows["crashed"].astype(float).fillna(0.0).mean()),
         "rms_jerk": float(rows["rms_jerk"].astype(float).mean()),
