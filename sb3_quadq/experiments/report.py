@@ -252,12 +252,13 @@ def reference_entry(algos: list[str]) -> str:
     return "quadq-fast" if "quadq-fast" in algos else "quadq"
 
 
-def final_table(env: str, results: pd.DataFrame, runs: pd.DataFrame, finals: dict[Run, pd.DataFrame]) -> pd.DataFrame:
-    """The final-performance table of one env, one row per algorithm (formatted strings); an entry with other reward
-    weights than the reference's is marked †, without return cells."""
+def final_table(
+    env: str, results: pd.DataFrame, runs: pd.DataFrame, finals: dict[Run, pd.DataFrame], other_reward: set[str] = frozenset()
+) -> pd.DataFrame:
+    """The final-performance table of one env, one row per algorithm (formatted strings); an entry in ``other_reward``
+    (:func:`other_reward_entries`) is marked †, without return cells."""
     env_results, env_runs = results[results["env"] == env], runs[runs["env"] == env]
     algos = [name for name in ENTRIES if name in set(env_runs["algo"])]
-    other_reward = other_reward_entries(env, runs)
     reference_algo = reference_entry(algos)
     reference = score_matrix(finals, env, reference_algo)
     improvement = f"P({ENTRIES[reference_algo].label} > algo) [95 % CI]"
@@ -544,7 +545,7 @@ def write_report(out: str | Path) -> list[Path]:
         fig6 = plot_last_checkpoints(env, out, [r for r in all_runs if r in finals], out / "figures" / f"{env}_fig6.png")
         figures += [figure for figure in (profiles, fig6) if figure is not None]
         written += figures
-        sections.append((env, final_table(env, results, runs, finals), [p.relative_to(out) for p in figures]))
+        sections.append((env, final_table(env, results, runs, finals, other_reward), [p.relative_to(out) for p in figures]))
     info = provenance(out)
     (out / "provenance.json").write_text(json.dumps(info, indent=2, default=str))
     (out / "report.md").write_text(render_markdown(sections, runs, info))
