@@ -485,3 +485,27 @@ def test_an_entry_with_other_reward_weights_is_compared_by_the_weight_free_measu
     paper = {"lateral_deviation": 0.05, "action": 0.5, "yaw_rate": 2.0, "time": 0.05}
     (folder.path / "LaneChange-v0" / "config.yml").write_text(yaml.dump({"env_kwargs": {"config": {"reward_weights": paper}}}))
     assert report.reward_weights(folder, "LaneChange-v0") == "default"
+
+
+def test_report_settings_come_from_every_runs_record(tmp_path):
+    """A folder filled by several invocations (other entries, other configs) lists every run's config and budget,
+    not only the last invocation's."""
+    configs = {"quadq-fast": ("quadq_fast", "/c/quadq_fast.yml"), "quadq-fast-no-twin": ("quadq_fast", "/c/quadq_fast.yml"),
+               "sac": ("sac", "/c/sac.yml")}  # fmt: skip
+    for name, (config, path) in configs.items():
+        fake_compare_run(tmp_path, name, "LaneChange-v0", 0, [1.0] * 4, [1.0] * 4)
+        settings = {"n_timesteps": 60000, "n_checkpoints": 1, "checkpoint_episodes": 4, "conf_files": {config: path},
+                    "hyperparams": []}  # fmt: skip
+        compare.write_run_file(compare.Run(name, "LaneChange-v0", 0).log_folder(tmp_path),
+                               {"status": "done", "command": "x", "settings": settings})  # fmt: skip
+    report.write_report(tmp_path)
+    md = (tmp_path / "report.md").read_text()
+    assert "Zoo configs: `/c/quadq_fast.yml` (quadq-fast, quadq-fast-no-twin), `/c/sac.yml` (sac)." in md
+    assert "Budget: 60000 env steps per run, the same for every algorithm;" in md
+    # One run with another budget: both budgets, and no claim that they are the same.
+    fake_compare_run(tmp_path, "quadq", "LaneChange-v0", 0, [1.0] * 4, [1.0] * 4)
+    compare.write_run_file(compare.Run("quadq", "LaneChange-v0", 0).log_folder(tmp_path),
+                           {"status": "done", "command": "x", "settings": {"n_timesteps": None, "conf_files": {}}})  # fmt: skip
+    report.write_report(tmp_path)
+    md = (tmp_path / "report.md").read_text()
+    assert "Budget: 60000 / each zoo config's n_timesteps env steps per run, each run's in its command;" in md

@@ -95,6 +95,7 @@ def collect(out: Path) -> tuple[pd.DataFrame, pd.DataFrame, dict[Run, pd.DataFra
                 "train_steps_per_s": folder.train_steps_per_s if folder is not None else np.nan,
                 "eval_share": timing.get("eval_share", np.nan), "host": record.get("host"), "commit": record.get("commit"),
                 "command": record.get("command", ""),
+                **run_settings(run, record),
                 "reward_weights": reward_weights(folder, run.env) if folder is not None else "default"}  # fmt: skip
         run_rows.append(info)
         checkpoints = folder.checkpoints() if state is not None else {}
@@ -113,6 +114,16 @@ def collect(out: Path) -> tuple[pd.DataFrame, pd.DataFrame, dict[Run, pd.DataFra
         if info["status"] == "done":
             finals[run] = checkpoints[state["completed"]].sort_values("episode")
     return pd.DataFrame(rows), pd.DataFrame(run_rows), finals
+
+
+def run_settings(run: Run, record: dict[str, Any]) -> dict[str, Any]:
+    """The run's zoo config and budget (``"config"``: the config's own), from its ``run.json``; ``None`` for runs
+    recorded without their settings."""
+    settings = record.get("settings")
+    if settings is None:
+        return {"conf_file": None, "budget": None}
+    return {"conf_file": settings.get("conf_files", {}).get(ENTRIES[run.name].config_name),
+            "budget": settings.get("n_timesteps") or "config"}  # fmt: skip
 
 
 def reward_weights(folder: RunFolder, env: str) -> str:
@@ -555,15 +566,21 @@ def write_report(out: str | Path) -> list[Path]:
 
 def settings_lines(info: dict[str, Any], runs: pd.DataFrame) -> list[str]:
     settings = info["invocations"][-1]["settings"] if info["invocations"] else {}
-    budget = settings.get("n_timesteps") or "each zoo config's n_timesteps"
+    started = runs[(runs["status"] != "not started") & runs["budget"].notna()] if len(runs) else runs
+    # From the runs' own records: a folder filled by several invocations has the budgets and configs of all of them.
+    budgets = sorted({"each zoo config's n_timesteps" if b == "config" else str(int(b)) for b in started.get("budget", [])})
+    if not budgets:
+        budgets = [str(settings.get("n_timesteps") or "each zoo config's n_timesteps")]
+    same = "the same for every algorithm" if len(budgets) == 1 else "each run's in its command"
+    configs = conf_files_used(settings, started)
     seeds = ", ".join(str(s) for s in sorted(runs["seed"].unique())) if len(runs) else "–"
     lines = [
-        f"Budget: {budget} env steps per run, the same for every algorithm; {settings.get('n_checkpoints', '?')} "
+        f"Budget: {' / '.join(budgets)} env steps per run, {same}; {settings.get('n_checkpoints', '?')} "
         f"checkpoints × {settings.get('checkpoint_episodes', '?')} deterministic test episodes (the same scenarios "
         "in every run).",
         f"Seeds: {seeds}. Runs: {int((runs['status'] == 'done').sum()) if len(runs) else 0} finished of {len(runs)}.",
         *excluded_lines(runs),
-        "Zoo configs: " + ", ".join(f"{algo}: `{path}`" for algo, path in settings.get("conf_files", {}).items()) + ".",
+        "Zoo configs: " + ", ".join(f"`{path}` ({', '.join(names)})" for path, names in configs.items()) + ".",
     ]
     if len(runs) and "reward_weights" in runs:
         weights = runs.groupby(["algo", "env"], sort=False)["reward_weights"].first()
@@ -572,6 +589,17 @@ def settings_lines(info: dict[str, Any], runs: pd.DataFrame) -> list[str]:
     if settings.get("hyperparams"):
         lines.append("Overrides for every run (`-params`): " + ", ".join(f"`{h}`" for h in settings["hyperparams"]) + ".")
     return lines
+
+
+def conf_files_used(settings: dict[str, Any], started: pd.DataFrame) -> dict[str, list[str]]:
+    """Each zoo config of the started runs (from their ``run.json``: a folder filled by several invocations has the
+    configs of all of them) with the entries that ran it; without such runs, the last invocation's."""
+    if started.empty:
+        return {path: [name] for name, path in settings.get("conf_files", {}).items()}
+    used: dict[str, list[str]] = {}
+    for algo, path in started[started["conf_file"].notna()][["algo", "conf_file"]].drop_duplicates().itertuples(index=False):
+        used.setdefault(path, []).append(algo)
+    return used
 
 
 def excluded_lines(runs: pd.DataFrame) -> list[str]:
