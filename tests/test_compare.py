@@ -504,8 +504,8 @@ def test_report_settings_come_from_every_runs_record(tmp_path):
     assert "Budget: 60000 env steps per run, the same for every algorithm;" in md
     # One run with another budget: both budgets, and no claim that they are the same.
     fake_compare_run(tmp_path, "quadq", "LaneChange-v0", 0, [1.0] * 4, [1.0] * 4)
-    compare.write_run_file(compare.Run("quadq", "LaneChange-v0", 0).log_folder(tmp_path),
-                           {"status": "done", "command": "x", "settings": {"n_timesteps": None, "conf_files": {}}})  # fmt: skip
+    config_budget = {"status": "done", "command": "x", "settings": {"n_timesteps": None, "conf_files": {}}}
+    compare.write_run_file(compare.Run("quadq", "LaneChange-v0", 0).log_folder(tmp_path), config_budget)
     report.write_report(tmp_path)
     md = (tmp_path / "report.md").read_text()
     assert "Budget: 60000 / each zoo config's n_timesteps env steps per run, each run's in its command;" in md
