@@ -2,7 +2,7 @@
 # ablations (quadq-fast-no-nstep, quadq-fast-no-twin, quadq-fast-1-gradient-step, quadq-fast-constant-noise), or
 #   python train.py --algo quadq --env RampMerge-v1 --conf-file zoo_configs/quadq_fast.yml
 #
-# MEASURED ON THE LANE CHANGE ONLY, in a pilot (docs/results/sample_efficiency_pilot: LaneChange-v0, 60k steps,
+# MEASURED IN PILOTS, not in issue 16's 5-seed study. The lane change (docs/results/sample_efficiency_pilot: 60k steps,
 # 12 x 100 checkpoints; one seed for three of the ablations). First checkpoint at >= 90 % success, by seed:
 #   this file (all four options)        never, 20k, 5k, 35k, 5k    last checkpoint 59, 99, 97, 99, 88 %
 #   without twin V (quadq-fast-no-twin) 5k, 5k, 10k, 5k, never     last checkpoint 92, 94, 99, 95, 71 %
@@ -11,8 +11,11 @@
 #   seed 0 only: 1-step returns 45k, 1 gradient step never (51 %), constant noise 5k.
 # So on the lane change the options cut the steps to 90 % from a median 45k to 5k-12.5k on the seeds that get
 # there, but one seed in five of each variant never does (it settles on a policy that fails part of the changes);
-# with these seeds no single option can be credited. The RampMerge-v1 entry is NOT MEASURED (nothing has run with
-# it), and the 5-seed study of issue 16 on both tasks has not run.
+# with these seeds no single option can be credited.
+# RampMerge-v1 (docs/results/sample_efficiency_merge: 100k steps, 12 x 100 checkpoints, seeds 0-2): last checkpoint
+# 87, 84, 80 % (first >= 90 %: 66.7k, never, never), against 40, 59, 80 % for quadq_tuned.yml and 37, 32, 31 % for
+# SAC (zoo_configs/sac.yml, never above 49 %) at the same budget; no collisions. The ablations, seeds 3-4 and DDPG /
+# TD3 have not run there.
 #
 # Each entry is the entry of zoo_configs/quadq_tuned.yml for the same env (its settings and budget, measured there),
 # with four options added at values picked as plausible, not tuned:
