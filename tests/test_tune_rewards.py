@@ -107,6 +107,25 @@ def test_a_study_with_the_earlier_completion_time_is_not_continued():
         tune_rewards.check_settings(earlier, settings)
 
 
+
+def test_a_worker_joining_while_the_study_is_created_continues_it(tmp_path, conf_file, monkeypatch):
+    """The creator writes the settings one attribute at a time: a second worker that loads the study between two of
+    them must see a study being created, never an earlier tuner's (CI once saw ``env`` before ``completion_time``)."""
+    storage = optuna.storages.RDBStorage(sqlite(tmp_path))
+    args = tune_rewards.parse_args(tiny_args(conf_file, tmp_path / "out", sqlite(tmp_path), "joined", 1))
+    settings, seen = tune_rewards.study_settings(args), []
+    set_user_attr = optuna.Study.set_user_attr
+
+    def set_then_join(study, key, value):
+        set_user_attr(study, key, value)
+        joined = optuna.load_study(study_name="joined", storage=storage)
+        tune_rewards.check_settings(joined, settings)  # raises SystemExit if it took the study for another's
+        seen.append(dict(joined.user_attrs))
+
+    monkeypatch.setattr(optuna.Study, "set_user_attr", set_then_join)
+    tune_rewards.open_study(args, storage)
+    assert len(seen) == len(settings) and seen[-1] == settings
+
 def test_pareto_front_and_knee():
     points = np.array([[0.0, 1.0, 10.0], [0.0, 0.5, 12.0], [0.0, 1.0, 12.0], [0.5, 0.1, 9.0]])
     assert list(tune_rewards.non_dominated(points)) == [True, True, False, True]

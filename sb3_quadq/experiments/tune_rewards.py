@@ -406,8 +406,10 @@ def open_study(args: argparse.Namespace, storage: optuna.storages.BaseStorage) -
         recover_finished_trials(study, args)
         print(f"Continuing study {args.study_name!r} ({len(study.trials)} trials so far)", flush=True)
         return study
-    for key, value in settings.items():
-        study.set_user_attr(key, value)
+    # The completion time first: a worker that loads the study while these are written takes one with ``env`` but
+    # without ``completion_time`` for an earlier tuner's (check_settings).
+    for key in sorted(settings, key=lambda key: key != "completion_time"):
+        study.set_user_attr(key, settings[key])
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
         study.set_metric_names(["scalarized"] if args.scalarize else list(OBJECTIVE_KEYS))
