@@ -352,6 +352,23 @@ def test_vectorised_probability_of_improvement_is_rliables():
     assert 0 <= low <= point <= high <= 1
 
 
+
+def test_bootstrap_intervals_are_reproducible():
+    """rliable resamples from NumPy's global generator, not from the random_state it is given: the report seeds it, so
+    one set of runs renders one set of intervals, and leaves the caller's generator where it was."""
+    rng = np.random.default_rng(1)
+    x, y, curves = rng.normal(0, 1, (3, 100)), rng.normal(0.2, 1, (3, 100)), rng.uniform(0, 1, (3, 12))
+    np.random.seed(123)
+    expected_draw = np.random.random()
+    np.random.seed(123)
+    first = report.final_estimates(x), report.probability_of_improvement(x, y), report.curve_estimates(curves)
+    assert np.random.random() == expected_draw
+    np.random.random(7)  # another global state: the same intervals
+    again = report.final_estimates(x), report.probability_of_improvement(x, y), report.curve_estimates(curves)
+    assert again[0] == first[0] and again[1] == first[1]
+    assert all(np.array_equal(a, b) for a, b in zip(again[2], first[2], strict=True))
+    assert report.final_estimates(x, seed=1)["iqm"][1:] != first[0]["iqm"][1:]  # the seed is what sets them
+
 def fake_compare_run(out: Path, name: str, env: str, seed: int, success: list[float], commanded: list[float] | None,
                      **columns: list | float):  # fmt: skip
     """A finished compare run with one checkpoint; ``commanded=None``: written before that column existed; ``columns``

@@ -201,7 +201,7 @@ def final_estimates(scores: np.ndarray, seed: int = 0) -> dict[str, tuple[float,
         return np.array([metrics.aggregate_iqm(x), metrics.aggregate_mean(x)])
 
     points, intervals = _interval_estimates(rly, {"x": scores}, aggregate, reps=REPS,
-                                                   random_state=np.random.RandomState(seed))  # fmt: skip
+                                                   seed=seed)  # fmt: skip
     return {name: (points["x"][i], intervals["x"][0][i], intervals["x"][1][i]) for i, name in enumerate(("iqm", "mean"))}
 
 
@@ -224,15 +224,23 @@ def probability_of_improvement(x: np.ndarray, y: np.ndarray, seed: int = 0) -> t
 
     n = min(x.shape[1], y.shape[1])
     points, intervals = _interval_estimates(rly, {"pair": (x[:, :n], y[:, :n])}, mean_improvement_probability,
-                                            reps=REPS, random_state=np.random.RandomState(seed))  # fmt: skip
+                                            reps=REPS, seed=seed)  # fmt: skip
     low, high = np.ravel(intervals["pair"])
     return float(points["pair"]), float(low), float(high)
 
 
-def _interval_estimates(rly, *args, **kwargs):
-    with warnings.catch_warnings():  # arch (under rliable) deprecates the RandomState that rliable passes it
-        warnings.simplefilter("ignore", FutureWarning)
-        return rly.get_interval_estimates(*args, **kwargs)
+def _interval_estimates(rly, *args, seed: int, **kwargs):
+    """rliable's ``get_interval_estimates``, reproducible: its stratified bootstraps draw their resamples from NumPy's
+    global generator (``np.random.choice``), not from the ``random_state`` they are given, so that is seeded here
+    and restored afterwards."""
+    state = np.random.get_state()
+    np.random.seed(seed)
+    try:
+        with warnings.catch_warnings():  # arch (under rliable) deprecates the RandomState that rliable passes it
+            warnings.simplefilter("ignore", FutureWarning)
+            return rly.get_interval_estimates(*args, random_state=np.random.RandomState(seed), **kwargs)
+    finally:
+        np.random.set_state(state)
 
 
 def curve_estimates(curves: np.ndarray, seed: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -242,7 +250,7 @@ def curve_estimates(curves: np.ndarray, seed: int = 0) -> tuple[np.ndarray, np.n
     if curves.shape[0] < 2:
         return curves[0], curves[0], curves[0]
     points, intervals = _interval_estimates(rly, {"c": curves}, lambda x: x.mean(axis=0), reps=REPS,
-                                                   random_state=np.random.RandomState(seed))  # fmt: skip
+                                                   seed=seed)  # fmt: skip
     return points["c"], intervals["c"][0], intervals["c"][1]
 
 
@@ -450,7 +458,7 @@ def plot_profiles(
         axes[1].text(0.5, 0.5, f"{env} reports no success", ha="center", va="center", transform=axes[1].transAxes)
     for ax, scores, taus, xlabel, ylabel in profiles:
         points, intervals = _interval_estimates(rly, scores, lambda x, t=taus: rly.score_distributions(x, t), reps=REPS,
-                                                random_state=np.random.RandomState(seed))  # fmt: skip
+                                                seed=seed)  # fmt: skip
         plot_utils.plot_performance_profiles(points, taus, performance_profile_cis=intervals, ax=ax, xlabel=xlabel,
                                              ylabel=ylabel, labelsize="medium", ticklabelsize="small")  # fmt: skip
         ax.legend(ax.lines, list(scores), fontsize="small")  # the lines, not their CI bands
