@@ -526,3 +526,9 @@ def test_report_settings_come_from_every_runs_record(tmp_path):
     report.write_report(tmp_path)
     md = (tmp_path / "report.md").read_text()
     assert "Budget: 60000 / each zoo config's n_timesteps env steps per run, each run's in its command;" in md
+    # Budgets in their numeric order (100000 after 60000, not before it as a string would be).
+    fake_compare_run(tmp_path, "ddpg", "LaneChange-v0", 0, [1.0] * 4, [1.0] * 4)
+    longer = {"status": "done", "command": "x", "settings": {"n_timesteps": 100000, "conf_files": {}}}
+    compare.write_run_file(compare.Run("ddpg", "LaneChange-v0", 0).log_folder(tmp_path), longer)
+    report.write_report(tmp_path)
+    assert "Budget: 60000 / 100000 / each zoo config's n_timesteps env steps" in (tmp_path / "report.md").read_text()

@@ -574,9 +574,11 @@ def write_report(out: str | Path) -> list[Path]:
 
 def settings_lines(info: dict[str, Any], runs: pd.DataFrame) -> list[str]:
     settings = info["invocations"][-1]["settings"] if info["invocations"] else {}
-    started = runs[(runs["status"] != "not started") & runs["budget"].notna()] if len(runs) else runs
+    started = started_runs(runs)
+    started = started[started["budget"].notna()] if len(started) else started
     # From the runs' own records: a folder filled by several invocations has the budgets and configs of all of them.
-    budgets = sorted({"each zoo config's n_timesteps" if b == "config" else str(int(b)) for b in started.get("budget", [])})
+    budgets = [str(b) if isinstance(b, int) else "each zoo config's n_timesteps"
+               for b in sorted({b if b == "config" else int(b) for b in started.get("budget", [])}, key=str_last)]  # fmt: skip
     if not budgets:
         budgets = [str(settings.get("n_timesteps") or "each zoo config's n_timesteps")]
     same = "the same for every algorithm" if len(budgets) == 1 else "each run's in its command"
@@ -599,6 +601,16 @@ def settings_lines(info: dict[str, Any], runs: pd.DataFrame) -> list[str]:
     return lines
 
 
+def started_runs(runs: pd.DataFrame) -> pd.DataFrame:
+    """The runs that have a ``run.json`` (finished, running, stopped or excluded)."""
+    return runs[runs["status"] != "not started"] if len(runs) else runs
+
+
+def str_last(value: int | str) -> tuple[bool, int | str]:
+    """Sort key: numbers in their order, then strings."""
+    return isinstance(value, str), value
+
+
 def conf_files_used(settings: dict[str, Any], started: pd.DataFrame) -> dict[str, list[str]]:
     """Each zoo config of the started runs (from their ``run.json``: a folder filled by several invocations has the
     configs of all of them) with the entries that ran it; without such runs, the last invocation's."""
@@ -619,7 +631,7 @@ def excluded_lines(runs: pd.DataFrame) -> list[str]:
 
 def code_lines(info: dict[str, Any], runs: pd.DataFrame) -> list[str]:
     """Which sb3-quadq commits trained the runs (from their ``run.json``) and which one wrote the report."""
-    started = runs[runs["status"] != "not started"] if len(runs) else runs
+    started = started_runs(runs)
     commits = started["commit"].fillna("").value_counts() if len(started) else pd.Series(dtype=int)
     used = "; ".join(f"`{commit}` ({count} runs)" if commit else f"not recorded in run.json ({count} runs)"
                      for commit, count in commits.items()) or "–"  # fmt: skip
