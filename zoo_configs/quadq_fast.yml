@@ -14,7 +14,7 @@
 # with these seeds no single option can be credited.
 # RampMerge-v1 (docs/results/sample_efficiency_merge: 100k steps, 12 x 100 checkpoints, seeds 0-2): last checkpoint
 # 87, 84, 80 % (first >= 90 %: 66.7k, never, never), against 40, 59, 80 % for quadq_tuned.yml and 37, 32, 31 % for
-# SAC (zoo_configs/sac.yml, never above 49 %) at the same budget (TD3 / DDPG seed 0: 22 / 34 %); no collisions. The
+# SAC (zoo_configs/sac.yml, never above 49 %) at the same budget (TD3 / DDPG: 25 / 27 %); no collisions. The
 # ablations and seeds 3-4 have not run there.
 #
 # Each entry is the entry of zoo_configs/quadq_tuned.yml for the same env (its settings and budget, measured there),
