@@ -577,8 +577,9 @@ def settings_lines(info: dict[str, Any], runs: pd.DataFrame) -> list[str]:
     started = started_runs(runs)
     started = started[started["budget"].notna()] if len(started) else started
     # From the runs' own records: a folder filled by several invocations has the budgets and configs of all of them.
-    budgets = [str(b) if isinstance(b, int) else "each zoo config's n_timesteps"
-               for b in sorted({b if b == "config" else int(b) for b in started.get("budget", [])}, key=str_last)]  # fmt: skip
+    recorded = set(started.get("budget", []))
+    budgets = [str(b) for b in sorted({int(b) for b in recorded - {"config"}})]  # numeric order, not string order
+    budgets += ["each zoo config's n_timesteps"] if "config" in recorded else []
     if not budgets:
         budgets = [str(settings.get("n_timesteps") or "each zoo config's n_timesteps")]
     same = "the same for every algorithm" if len(budgets) == 1 else "each run's in its command"
@@ -604,11 +605,6 @@ def settings_lines(info: dict[str, Any], runs: pd.DataFrame) -> list[str]:
 def started_runs(runs: pd.DataFrame) -> pd.DataFrame:
     """The runs that have a ``run.json`` (finished, running, stopped or excluded)."""
     return runs[runs["status"] != "not started"] if len(runs) else runs
-
-
-def str_last(value: int | str) -> tuple[bool, int | str]:
-    """Sort key: numbers in their order, then strings."""
-    return isinstance(value, str), value
 
 
 def conf_files_used(settings: dict[str, Any], started: pd.DataFrame) -> dict[str, list[str]]:
