@@ -15,11 +15,11 @@
 # RampMerge-v1 (docs/results/sample_efficiency_merge: 100k steps, 12 x 100 checkpoints, seeds 0-2): last checkpoint
 # 87, 84, 80 % (first >= 90 %: 66.7k, never, never), against 40, 59, 80 % for quadq_tuned.yml and 37, 32, 31 % for
 # SAC (zoo_configs/sac.yml, never above 49 %) at the same budget (TD3 / DDPG: 25 / 27 %); no collisions.
-# One option off at a time there (docs/results/ablations_merge, seeds 0 and 1), last checkpoint:
-#   1-step returns 42, 91 %   one V head 60, 86 %   1 gradient step 35, 80 %   constant noise 68, 48 %
-# against 87, 84 % with all four: both seeds need the noise decay; seed 0 needs the other three as well, seed 1
-# reaches its success without them, but with RMS jerk 17.2 (1-step) and 13.9 m/s^3 (1 gradient step) against 3.55.
-# Seeds 2-4 of the ablations have not run.
+# One option off at a time there (docs/results/ablations_merge, seeds 0, 1, 2), last checkpoint:
+#   1-step returns 42, 91, 96 %   one V head 60, 86, 71 %   1 gradient step 35, 80, 94 %   constant noise 68, 48, 89 %
+# against 87, 84, 80 % with all four: pooled 84 % against 68-76 % (P(this > ablation) 0.62-0.72), but each option
+# is needed on one or two seeds of three, not on all; without 3-step returns the RMS jerk is higher on all three
+# seeds (2.83, 17.16, 7.18 against 2.62, 3.55, 4.48 m/s^3). Seeds 3-4 have not run.
 #
 # Each entry is the entry of zoo_configs/quadq_tuned.yml for the same env (its settings and budget, measured there),
 # with four options added at values picked as plausible, not tuned:
