@@ -14,6 +14,7 @@ COMMANDS = {
     "plots": ("sb3_quadq.plots", "the paper's figures of one train.py run folder"),
     "results": ("sb3_quadq.experiments.results", "a Markdown table of train.py runs (and the README's results block)"),
     "compare": ("sb3_quadq.experiments.compare", "QuadQ against DDPG, TD3 and SAC: run the matrix, write the report"),
+    "archive": ("sb3_quadq.experiments.archive", "a comparison's finished runs without their models, to commit or restore"),
     "tune-rewards": ("sb3_quadq.experiments.tune_rewards", "tune the reward weights with Optuna"),
     "task-validity": ("sb3_quadq.experiments.task_validity", "the reference controllers on a task's test scenarios"),
     "enjoy": ("sb3_quadq.zoo_tools:enjoy", "run a trained agent (rl_zoo3.enjoy; --load-best, --load-checkpoint N)"),

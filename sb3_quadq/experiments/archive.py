@@ -1,0 +1,125 @@
+"""
+A comparison's results without its models, to commit and to extend later: ``python -m sb3_quadq.experiments.archive
+SRC DEST``.
+
+A ``compare --out`` folder holds, per run, the checkpoint models and the replay buffer (tens of megabytes) beside the
+test results that the report reads (about a megabyte). This copies the finished runs of SRC without the models into
+DEST, and adds SRC's invocations to DEST's history:
+
+- ``archive OUT docs/results/NAME``, then ``compare --report-only --out docs/results/NAME``: the report is rendered
+  from committed files, so it survives the machine that trained the runs, and re-rendering it needs no training;
+- a later sitting, on any machine: ``archive docs/results/NAME OUT``, then ``compare --out OUT --seeds ...`` with the
+  same settings trains only the runs that are not there yet (an archived run counts as finished), and ``archive OUT
+  docs/results/NAME`` adds them.
+
+Not copied: the models (every ``*.zip``: checkpoints, ``best_model``, the zoo's names), replay buffers and VecNormalize
+statistics (``*.pkl``), TensorBoard event files and the run's own figures (``*.png``: ``python -m sb3_quadq.plots``
+draws them again from the copy). Of the per-step traces of test episodes, those of the first and the last checkpoint
+are kept: the ones the report and the run's figures draw. Unfinished runs are not copied: they resume only from their
+models. A run that DEST holds already is left as it is when it is the same run (the same ``run.json``) and is an
+error when it is another finished one, so no result is overwritten; an unfinished run in DEST is replaced by SRC's
+finished one.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import shutil
+from pathlib import Path
+
+from sb3_quadq.experiments import report
+from sb3_quadq.experiments.compare import still_running
+from sb3_quadq.experiments.matrix import Run, read_run_file
+from sb3_quadq.run_folder import TRACES_FILE
+
+HISTORY = "invocations.jsonl"
+# The models and what only resuming or enjoy needs, and the per-run figures (``python -m sb3_quadq.plots`` redraws them).
+LEFT_OUT = ("*.zip", "*.pkl", "events.out.tfevents.*", "*.png")
+
+
+def archive(src: str | Path, dest: str | Path) -> tuple[list[Run], list[Run]]:
+    """Copy the finished runs of ``src`` without their models into ``dest``, with ``src``'s invocations.
+
+    :param src: a ``compare --out`` folder, or an archive
+    :param dest: the archive (created if needed), or a ``compare --out`` folder to restore into
+    :return: the runs copied, and the runs left out because they are not finished
+    """
+    src, dest = Path(src), Path(dest)
+    runs = report.discover_runs(src)
+    if not runs:
+        raise SystemExit(f"archive: error: no runs in {src / 'runs'}" + ("" if src.is_dir() else f" ({src} does not exist)"))
+    if src.resolve() == dest.resolve():
+        raise SystemExit(f"archive: error: SRC and DEST are the same folder ({src})")
+    finished = [run for run in runs if read_run_file(run, src).get("status") == "done"]
+    copied = [run for run in finished if _copy_run(run, src, dest)]
+    merge_history(src / HISTORY, dest / HISTORY)
+    return copied, [run for run in runs if run not in finished]
+
+
+def _copy_run(run: Run, src: Path, dest: Path) -> bool:
+    """Copy one finished run; ``False`` when ``dest`` has it already."""
+    record, held = read_run_file(run, src), read_run_file(run, dest)
+    if held == record:
+        return False
+    if held.get("status") == "done":
+        raise SystemExit(f"archive: error: {dest} already holds another finished {run} (finished "
+                         f"{held.get('finished')}, not {record.get('finished')}); delete {run.log_folder(dest)} "
+                         "to replace it")  # fmt: skip
+    if held.get("status") == "running" and still_running(held):
+        raise SystemExit(f"archive: error: {run} is being trained in {dest} by pid {held['pid']}")
+    target = run.log_folder(dest)
+    if target.exists():
+        shutil.rmtree(target)  # an unfinished attempt: the finished run takes its place
+    target.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copytree(run.log_folder(src), target, ignore=shutil.ignore_patterns(*LEFT_OUT))  # copy2 keeps mtimes
+    for traces in target.rglob(TRACES_FILE):
+        keep_first_and_last(traces)
+    return True
+
+
+def keep_first_and_last(path: Path) -> None:
+    """Keep the traces of the first and the last checkpoint, the ones the Fig. 6 panels draw (the report's and
+    :mod:`sb3_quadq.plots`'): 2 of 12 checkpoints, most of a run's size otherwise."""
+    with open(path, newline="") as f:
+        rows = list(csv.reader(f))
+    if len(rows) < 2:
+        return
+    column = rows[0].index("checkpoint")
+    checkpoints = [int(row[column]) for row in rows[1:]]
+    keep = {min(checkpoints), max(checkpoints)}
+    with open(path, "w", newline="") as f:
+        csv.writer(f).writerows([rows[0], *(row for row, k in zip(rows[1:], checkpoints, strict=True) if k in keep)])
+
+
+def merge_history(src: Path, dest: Path) -> None:
+    """Add the invocations of ``src`` that ``dest`` lacks; the history stays in time order."""
+    def read(path: Path) -> list[dict]:
+        return [json.loads(line) for line in path.read_text().splitlines() if line.strip()] if path.is_file() else []
+
+    held = read(dest)
+    merged = held + [invocation for invocation in read(src) if invocation not in held]
+    if len(merged) == len(held):
+        return
+    merged.sort(key=lambda invocation: invocation.get("time", 0.0))  # stable: equal times keep their order
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    tmp = dest.with_suffix(".tmp")
+    tmp.write_text("".join(json.dumps(invocation) + "\n" for invocation in merged))
+    tmp.replace(dest)
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(prog="python -m sb3_quadq.experiments.archive", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    parser.add_argument("src", help="a compare --out folder (or an archive)")
+    parser.add_argument("dest", help="the archive (or a compare --out folder to restore into)")
+    args = parser.parse_args(argv)
+    copied, unfinished = archive(args.src, args.dest)
+    print(f"[archive] {len(copied)} finished runs copied to {args.dest}: {', '.join(map(str, copied)) or 'none new'}")
+    if unfinished:
+        print(f"[archive] not finished, left out: {', '.join(map(str, unfinished))}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,118 @@
+"""``python -m sb3_quadq.experiments.archive``: a comparison's results kept without its models, its report rendered
+from them alone, and the study extended from them in a fresh folder."""
+
+import json
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+from sb3_quadq import plots
+from sb3_quadq.experiments import archive, compare, report
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = ["--algos", "quadq", "td3", "--envs", "RampMerge-v1", "--n-timesteps", "200", "--n-checkpoints", "3",
+        "--checkpoint-episodes", "3", "--n-jobs", "2"]  # fmt: skip
+
+
+def files(folder: Path) -> set[str]:
+    return {str(path.relative_to(folder)) for path in folder.rglob("*") if path.is_file()}
+
+
+def final_table(out: Path) -> list[str]:
+    """The report's per-algorithm rows (what the runs measured), without the lines that name the rendering."""
+    return [line for line in (out / "report.md").read_text().splitlines() if line.startswith("| QuadQ") or
+            line.startswith("| TD3")]  # fmt: skip
+
+
+@pytest.mark.slow
+def test_archive_renders_the_same_report_and_a_restored_archive_extends_the_study(tmp_path):
+    out, kept = tmp_path / "out", tmp_path / "docs" / "study"
+    compare.main([*TINY, "--seeds", "0", "1", "--out", str(out)])
+    copied, unfinished = archive.archive(out, kept)
+    assert sorted(map(str, copied)) == sorted(map(str, report.discover_runs(out))) and unfinished == []
+
+    # What is left out: the models, the replay buffers and VecNormalize files; every result file is there.
+    trained = files(out / "runs")
+    left_out = trained - files(kept / "runs")
+    assert all(name.endswith((".zip", ".pkl", ".png")) for name in left_out)
+    assert {Path(name).name.split("_")[0] for name in left_out} >= {"checkpoint", "replay", "best", "rl", "fig4"}
+    assert not any(name.endswith((".zip", ".pkl", ".png")) for name in files(kept / "runs"))
+    assert {name for name in trained if name.endswith(("checkpoint_metrics.csv", "checkpoint_traces.csv", "run.json",
+                                                       "state.json", "timing.json"))} <= files(kept / "runs")  # fmt: skip
+
+    for run in copied:  # of the traces, the first and the last checkpoint's, as trained
+        traces = pd.read_csv(run.run_dir(out) / "checkpoint_traces.csv")
+        assert set(traces["checkpoint"]) == {1, 2, 3}
+        traces = traces[traces["checkpoint"].isin([1, 3])].reset_index(drop=True)
+        pd.testing.assert_frame_equal(pd.read_csv(run.run_dir(kept) / "checkpoint_traces.csv"), traces)
+    run_dir = compare.Run("quadq", "RampMerge-v1", 0).run_dir(kept)  # the run's own figures drawn again from the copy
+    plots.main([str(run_dir)])
+    assert {path.name for path in run_dir.glob("*.png")} == {path.name for path in compare.Run(
+        "quadq", "RampMerge-v1", 0).run_dir(out).glob("*.png")}  # fmt: skip
+    for path in run_dir.glob("*.png"):  # (not kept: the report reads none of them)
+        path.unlink()
+
+    # The report of the archive is the report of the trained folder.
+    compare.main(["--report-only", "--out", str(kept)])
+    pd.testing.assert_frame_equal(pd.read_csv(kept / "results.csv"), pd.read_csv(out / "results.csv"))
+    assert final_table(kept) == final_table(out) and len(final_table(kept)) == 2
+    assert (kept / "figures" / "RampMerge-v1_fig6.png").is_file()
+    assert (kept / "invocations.jsonl").read_text() == (out / "invocations.jsonl").read_text()
+
+    # A later sitting: restore into a fresh folder, add a seed (only it trains), archive again.
+    fresh, before = tmp_path / "later", files(kept)
+    assert len(archive.archive(kept, fresh)[0]) == 4
+    assert files(kept) == before  # a restore leaves the archive as it was
+    compare.main([*TINY, "--seeds", "0", "1", "2", "--out", str(fresh)])
+    assert json.loads((fresh / "invocations.jsonl").read_text().splitlines()[-1])["runs"][-1] == "td3/RampMerge-v1/seed2"
+    for run in report.discover_runs(kept):  # the archived runs were not trained again
+        assert compare.read_run_file(run, fresh) == compare.read_run_file(run, kept)
+    copied, _ = archive.archive(fresh, kept)
+    assert sorted(map(str, copied)) == ["quadq/RampMerge-v1/seed2", "td3/RampMerge-v1/seed2"]
+    history = [json.loads(line) for line in (kept / "invocations.jsonl").read_text().splitlines()]
+    assert len(history) == 2 and history[0]["time"] < history[1]["time"]
+    compare.main(["--report-only", "--out", str(kept)])
+    assert len(pd.read_csv(kept / "results.csv")) == 2 * 3 * 3  # algorithms × seeds × checkpoints
+    assert "| QuadQ | 3/3 |" in (kept / "report.md").read_text()
+
+    # No result is overwritten: another finished run of the same cell is an error; an unfinished one is not copied.
+    run = compare.Run("td3", "RampMerge-v1", 1)
+    record = compare.read_run_file(run, fresh)
+    compare.write_run_file(run.log_folder(fresh), {**record, "finished": record["finished"] + 1})
+    with pytest.raises(SystemExit, match="already holds another finished td3/RampMerge-v1/seed1"):
+        archive.archive(fresh, kept)
+    compare.write_run_file(run.log_folder(fresh), {**record, "status": "failed"})
+    copied, unfinished = archive.archive(fresh, tmp_path / "other")
+    assert unfinished == [run] and run not in copied and not run.log_folder(tmp_path / "other").exists()
+
+
+def test_archive_errors_name_the_folder(tmp_path):
+    with pytest.raises(SystemExit, match=f"no runs in {tmp_path / 'missing' / 'runs'}.*does not exist"):
+        archive.archive(tmp_path / "missing", tmp_path / "dest")
+
+
+def test_history_merge_keeps_time_order_without_repeats(tmp_path):
+    a, b = tmp_path / "a.jsonl", tmp_path / "b.jsonl"
+    a.write_text(json.dumps({"command": "first", "time": 1.0}) + "\n" + json.dumps({"command": "third", "time": 3.0}) + "\n")
+    b.write_text(json.dumps({"command": "second", "time": 2.0}) + "\n")
+    archive.merge_history(a, b)
+    archive.merge_history(a, b)  # again: nothing added
+    assert [json.loads(line)["command"] for line in b.read_text().splitlines()] == ["first", "second", "third"]
+
+
+def test_runs_finished_in_another_checkout_have_the_same_settings(tmp_path):
+    """Settings name the zoo configs by absolute path; a restored archive's runs were made in another checkout."""
+    def settings(root: str, n_timesteps: int = 200) -> compare.Settings:
+        return compare.Settings(n_timesteps, 2, 3, {"quadq": f"{root}/zoo_configs/quadq_tuned.yml",
+                                                    "mine": "/elsewhere/mine.yml"}, [])  # fmt: skip
+
+    assert compare.portable(settings("/work/a").as_dict()) == compare.portable(settings("/home/b/sb3-quadq").as_dict())
+    assert compare.portable(settings("/a").as_dict())["conf_files"] == {"quadq": "zoo_configs/quadq_tuned.yml",
+                                                                        "mine": "/elsewhere/mine.yml"}  # fmt: skip
+    run = compare.Run("quadq", "RampMerge-v1", 0)
+    run.log_folder(tmp_path).mkdir(parents=True)
+    compare.write_run_file(run.log_folder(tmp_path), {"status": "done", "settings": settings("/work/a").as_dict()})
+    assert compare.is_finished(run, tmp_path, settings(str(ROOT)))
+    with pytest.raises(SystemExit, match="was run with"):
+        compare.is_finished(run, tmp_path, settings(str(ROOT), n_timesteps=300))
