@@ -532,3 +532,21 @@ def test_report_settings_come_from_every_runs_record(tmp_path):
     compare.write_run_file(compare.Run("ddpg", "LaneChange-v0", 0).log_folder(tmp_path), longer)
     report.write_report(tmp_path)
     assert "Budget: 60000 / 100000 / each zoo config's n_timesteps env steps" in (tmp_path / "report.md").read_text()
+
+
+@pytest.mark.parametrize(
+    ("algos", "title"),
+    [
+        (["sac", "quadq", "ddpg", "td3"], "QuadQ against DDPG, TD3 and SAC"),
+        (["quadq", "quadq-mlp", "quadq-no-pretrain", "sac"], "QuadQ and its ablations against SAC"),
+        (["quadq-fast-no-twin", "quadq-fast", "quadq-fast-no-nstep"], "QuadQ-fast and its ablations"),
+        (["sac", "quadq-fast", "quadq"], "QuadQ-fast against QuadQ and SAC"),
+        (["sac-gamma-0.99", "td3"], "TD3 against SAC, γ 0.99"),
+    ],
+)
+def test_report_title_names_what_it_compares(tmp_path, algos, title):
+    for name in algos:
+        fake_compare_run(tmp_path, name, "RampMerge-v1", 0, [1.0, 0.0], [1.0, 1.0])
+    report.write_report(tmp_path)
+    assert (tmp_path / "report.md").read_text().splitlines()[0] == f"# {title}"
+    assert f"<h1>{title}</h1>" in (tmp_path / "report.html").read_text()

@@ -635,8 +635,23 @@ def code_lines(info: dict[str, Any], runs: pd.DataFrame) -> list[str]:
             f"Report written by sb3-quadq `{info['git_commit'] or 'unknown (not a git checkout)'}`"]  # fmt: skip
 
 
+def report_title(runs: pd.DataFrame) -> str:
+    """What the report compares, from its entries: "QuadQ-fast and its ablations against QuadQ and SAC"."""
+    names = [name for name in ENTRIES if len(runs) and name in set(runs["algo"])]
+    if not names:
+        return "Comparison report"
+    reference = reference_entry(names) if reference_entry(names) in names else names[0]
+    label = ENTRIES[reference].label
+    ablations = [n for n in names if n != reference and ENTRIES[n].label.startswith(f"{label},")]
+    others = [ENTRIES[n].label for n in names if n != reference and n not in ablations]
+    title = f"{label} and its ablations" if ablations else label
+    if others:
+        title += " against " + (f"{', '.join(others[:-1])} and {others[-1]}" if len(others) > 1 else others[0])
+    return title
+
+
 def render_markdown(sections: list, runs: pd.DataFrame, info: dict[str, Any]) -> str:
-    parts = ["# QuadQ against DDPG, TD3 and SAC", "", *[f"- {line}" for line in settings_lines(info, runs)], "",
+    parts = [f"# {report_title(runs)}", "", *[f"- {line}" for line in settings_lines(info, runs)], "",
              _STATISTICS_NOTE, ""]  # fmt: skip
     for env, table, figures in sections:
         parts += [f"## {env}", "", markdown(table), ""]
@@ -682,7 +697,7 @@ def run_table(runs: pd.DataFrame, markdown: bool = True) -> pd.DataFrame:
 
 
 def render_html(sections: list, runs: pd.DataFrame, info: dict[str, Any]) -> str:
-    body = ["<h1>QuadQ against DDPG, TD3 and SAC</h1>", "<ul>"]
+    body = [f"<h1>{html.escape(report_title(runs))}</h1>", "<ul>"]
     body += [f"<li>{_inline_code(html.escape(line))}</li>" for line in settings_lines(info, runs)] + ["</ul>"]
     body += [f"<p class='note'>{html.escape(_STATISTICS_NOTE)}</p>"]
     for env, table, figures in sections:
