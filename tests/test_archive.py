@@ -101,18 +101,21 @@ def test_history_merge_keeps_time_order_without_repeats(tmp_path):
     assert [json.loads(line)["command"] for line in b.read_text().splitlines()] == ["first", "second", "third"]
 
 
-def test_runs_finished_in_another_checkout_have_the_same_settings(tmp_path):
-    """Settings name the zoo configs by absolute path; a restored archive's runs were made in another checkout."""
-    def settings(root: str, n_timesteps: int = 200) -> compare.Settings:
-        return compare.Settings(n_timesteps, 2, 3, {"quadq": f"{root}/zoo_configs/quadq_tuned.yml",
-                                                    "mine": "/elsewhere/mine.yml"}, [])  # fmt: skip
+def test_runs_finished_in_another_checkout_or_invocation_have_the_same_settings(tmp_path):
+    """Settings name the zoo configs by absolute path, of every entry of the invocation; a restored archive's runs were
+    made in another checkout, and a study grows by invocations with other --algos."""
+    def settings(root: str, n_timesteps: int = 200, **more: str) -> compare.Settings:
+        return compare.Settings(n_timesteps, 2, 3, {"quadq": f"{root}/zoo_configs/quadq_tuned.yml", **more}, [])
 
-    assert compare.portable(settings("/work/a").as_dict()) == compare.portable(settings("/home/b/sb3-quadq").as_dict())
-    assert compare.portable(settings("/a").as_dict())["conf_files"] == {"quadq": "zoo_configs/quadq_tuned.yml",
-                                                                        "mine": "/elsewhere/mine.yml"}  # fmt: skip
     run = compare.Run("quadq", "RampMerge-v1", 0)
+    assert compare.settings_of(run, settings("/work/a").as_dict()) == compare.settings_of(
+        run, settings("/home/b/sb3-quadq", sac="/home/b/sb3-quadq/zoo_configs/sac.yml").as_dict())  # fmt: skip
+    assert compare.settings_of(run, settings("/a").as_dict())["conf_files"] == "zoo_configs/quadq_tuned.yml"
+    mine = compare.Settings(200, 2, 3, {"quadq": "/elsewhere/mine.yml"}, [])
+    assert compare.settings_of(run, mine.as_dict())["conf_files"] == "/elsewhere/mine.yml"
     run.log_folder(tmp_path).mkdir(parents=True)
     compare.write_run_file(run.log_folder(tmp_path), {"status": "done", "settings": settings("/work/a").as_dict()})
-    assert compare.is_finished(run, tmp_path, settings(str(ROOT)))
-    with pytest.raises(SystemExit, match="was run with"):
-        compare.is_finished(run, tmp_path, settings(str(ROOT), n_timesteps=300))
+    assert compare.is_finished(run, tmp_path, settings(str(ROOT), td3=str(ROOT / "zoo_configs" / "td3.yml")))
+    for other in (settings(str(ROOT), n_timesteps=300), mine):  # another budget, another config of its own
+        with pytest.raises(SystemExit, match="was run with"):
+            compare.is_finished(run, tmp_path, other)

@@ -24,7 +24,7 @@ starts no queued run; the command then exits with 130.
 ``--report-only`` re-renders the report (:mod:`sb3_quadq.experiments.report`) from the runs in ``OUT``.
 ``python -m sb3_quadq.experiments.archive OUT DEST`` keeps the finished runs without their models (to commit them, and
 to restore them into another folder and add runs to the study); a restored run counts as finished when its settings
-match, its zoo configs compared by their path from ``zoo_configs/`` on (the checkout may be elsewhere).
+match, its zoo config compared by its path from ``zoo_configs/`` on (the checkout may be elsewhere).
 
 Runs go to a local pool of ``--n-jobs`` processes (one torch thread each), or with ``--backend ray`` to a Ray cluster
 (``--address``, default: a local Ray instance) as tasks of one CPU each. With several machines ``OUT`` must be a
@@ -117,7 +117,7 @@ def is_finished(run: Run, out: Path, settings: Settings) -> bool:
     record = read_run_file(run, out)
     if record.get("status") != "done":
         return False
-    if portable(record.get("settings")) != portable(settings.as_dict()):
+    if settings_of(run, record.get("settings")) != settings_of(run, settings.as_dict()):
         raise SystemExit(
             f"compare: error: {run} in {out} was run with {record.get('settings')}, not {settings.as_dict()}; "
             "use another --out or delete that run folder"
@@ -125,17 +125,18 @@ def is_finished(run: Run, out: Path, settings: Settings) -> bool:
     return True
 
 
-def portable(settings: dict[str, Any] | None) -> dict[str, Any] | None:
-    """``settings`` with each config inside a ``zoo_configs`` folder named from that folder on: a run made in another
-    checkout (an archive restored elsewhere, :mod:`~sb3_quadq.experiments.archive`) has the same settings."""
+def settings_of(run: Run, settings: dict[str, Any] | None) -> dict[str, Any] | None:
+    """What of ``settings`` made ``run``: the shared settings and the run's own config, named from its ``zoo_configs``
+    folder on. So a finished run is reused by an invocation with other ``--algos`` (whose configs do not touch it) and
+    from another checkout (an archive restored elsewhere, :mod:`~sb3_quadq.experiments.archive`)."""
     if not settings or not isinstance(settings.get("conf_files"), dict):
         return settings
-    names = {}
-    for key, path in settings["conf_files"].items():
+    path = settings["conf_files"].get(run.entry.config_name)
+    if path is not None:
         parts = Path(path).parts
         folders = [i for i, part in enumerate(parts) if part == "zoo_configs"]
-        names[key] = "/".join(parts[folders[-1] :]) if folders else path
-    return {**settings, "conf_files": names}
+        path = "/".join(parts[folders[-1] :]) if folders else path
+    return {**settings, "conf_files": path}
 
 
 def execute(run: Run, out: Path, settings: Settings) -> dict[str, Any]:
