@@ -82,6 +82,12 @@ def test_archive_renders_the_same_report_and_a_restored_archive_extends_the_stud
     compare.write_run_file(run.log_folder(fresh), {**record, "finished": record["finished"] + 1})
     with pytest.raises(SystemExit, match="already holds another finished td3/RampMerge-v1/seed1"):
         archive.archive(fresh, kept)
+    # A copy cut short (its run.json already there) is not taken for the run: the next archive copies it whole.
+    cut = archive.archive(fresh, tmp_path / "cut")[0][0]
+    (cut.log_folder(tmp_path / "cut")).rename(cut.log_folder(tmp_path / "cut").with_name(f".seed{cut.seed}.partial"))
+    assert cut not in report.discover_runs(tmp_path / "cut")
+    assert cut in archive.archive(fresh, tmp_path / "cut")[0]
+    assert files(cut.log_folder(tmp_path / "cut")) == files(cut.log_folder(kept))
     compare.write_run_file(run.log_folder(fresh), {**record, "status": "failed"})
     copied, unfinished = archive.archive(fresh, tmp_path / "other")
     assert unfinished == [run] and run not in copied and not run.log_folder(tmp_path / "other").exists()

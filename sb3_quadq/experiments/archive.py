@@ -70,12 +70,15 @@ def _copy_run(run: Run, src: Path, dest: Path) -> bool:
     if held.get("status") == "running" and still_running(held):
         raise SystemExit(f"archive: error: {run} is being trained in {dest} by pid {held['pid']}")
     target = run.log_folder(dest)
+    partial = target.with_name(f".{target.name}.partial")  # a copy cut short is never taken for the run
+    if partial.exists():
+        shutil.rmtree(partial)
+    shutil.copytree(run.log_folder(src), partial, ignore=shutil.ignore_patterns(*LEFT_OUT))  # copy2 keeps mtimes
+    for traces in partial.rglob(TRACES_FILE):
+        keep_first_and_last(traces)
     if target.exists():
         shutil.rmtree(target)  # an unfinished attempt: the finished run takes its place
-    target.parent.mkdir(parents=True, exist_ok=True)
-    shutil.copytree(run.log_folder(src), target, ignore=shutil.ignore_patterns(*LEFT_OUT))  # copy2 keeps mtimes
-    for traces in target.rglob(TRACES_FILE):
-        keep_first_and_last(traces)
+    partial.rename(target)
     return True
 
 
