@@ -19,7 +19,8 @@
 #   1-step returns 42, 91, 96 %   one V head 60, 86, 71 %   1 gradient step 35, 80, 94 %   constant noise 68, 48, 89 %
 # against 87, 84, 80 % with all four: pooled 84 % against 68-76 % (P(this > ablation) 0.62-0.72), but each option
 # is needed on one or two seeds of three, not on all; without 3-step returns the RMS jerk is higher on all three
-# seeds (2.83, 17.16, 7.18 against 2.62, 3.55, 4.48 m/s^3). Seeds 3-4 have not run.
+# seeds (2.83, 17.16, 7.18 against 2.62, 3.55, 4.48 m/s^3). Seeds 3-4 (docs/results/merge_100k): 76, 68 % against
+# 67, 61 % (quadq_tuned.yml) and 48, 37 % (SAC); over five seeds 79 / 61 / 37 %, RMS jerk 3.89 against SAC's 2.32.
 #
 # Each entry is the entry of zoo_configs/quadq_tuned.yml for the same env (its settings and budget, measured there),
 # with four options added at values picked as plausible, not tuned:
