@@ -7,7 +7,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from sb3_quadq import plots
+from sb3_quadq import cli, plots
 from sb3_quadq.experiments import archive, compare, report
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -95,7 +95,12 @@ def test_archive_renders_the_same_report_and_a_restored_archive_extends_the_stud
 
 def test_archive_errors_name_the_folder(tmp_path):
     with pytest.raises(SystemExit, match=f"no runs in {tmp_path / 'missing' / 'runs'}.*does not exist"):
-        archive.archive(tmp_path / "missing", tmp_path / "dest")
+        cli.main(["archive", str(tmp_path / "missing"), str(tmp_path / "dest")])  # sb3-quadq archive SRC DEST
+    folder = compare.Run("td3", "RampMerge-v1", 0).log_folder(tmp_path / "out")
+    folder.mkdir(parents=True)
+    compare.write_run_file(folder, {"status": "done"})
+    with pytest.raises(SystemExit, match="SRC and DEST are the same folder"):
+        archive.archive(tmp_path / "out", tmp_path / "out")
 
 
 def test_history_merge_keeps_time_order_without_repeats(tmp_path):
