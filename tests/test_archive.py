@@ -31,6 +31,7 @@ def test_archive_renders_the_same_report_and_a_restored_archive_extends_the_stud
     compare.main([*TINY, "--seeds", "0", "1", "--out", str(out)])
     copied, unfinished = archive.archive(out, kept)
     assert sorted(map(str, copied)) == sorted(map(str, report.discover_runs(out))) and unfinished == []
+    assert {compare.read_run_file(run, kept)["hardware"] for run in copied} == {report.hardware()}  # the CPU kind
 
     # What is left out: the models, the replay buffers and VecNormalize files; every result file is there.
     trained = files(out / "runs")

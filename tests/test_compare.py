@@ -550,3 +550,19 @@ def test_report_title_names_what_it_compares(tmp_path, algos, title):
     report.write_report(tmp_path)
     assert (tmp_path / "report.md").read_text().splitlines()[0] == f"# {title}"
     assert f"<h1>{title}</h1>" in (tmp_path / "report.html").read_text()
+
+
+def test_report_names_the_machines_that_trained_the_runs(tmp_path):
+    """Seeded runs repeat exactly only on alike CPUs: each run.json records its machine, the report lists them."""
+    assert "AVX-512" in report.hardware()
+    for seed, machine in ((0, "Linux, Intel Xeon with AVX-512"), (1, "Linux, AMD EPYC without AVX-512"), (2, None)):
+        fake_compare_run(tmp_path, "quadq", "RampMerge-v1", seed, [1.0, 0.0], [1.0, 1.0])
+        if machine is not None:
+            folder = compare.Run("quadq", "RampMerge-v1", seed).log_folder(tmp_path)
+            compare.write_run_file(folder, {**compare.read_run_file(compare.Run("quadq", "RampMerge-v1", seed), tmp_path),
+                                            "hardware": machine})  # fmt: skip
+    report.write_report(tmp_path)
+    line = next(line for line in (tmp_path / "report.md").read_text().splitlines() if "Machines that trained" in line)
+    for part in ("Linux, Intel Xeon with AVX-512 (1 runs)", "Linux, AMD EPYC without AVX-512 (1 runs)",
+                 "not recorded in run.json (1 runs)"):  # fmt: skip
+        assert part in line

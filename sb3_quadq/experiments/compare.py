@@ -156,7 +156,7 @@ def execute(run: Run, out: Path, settings: Settings) -> dict[str, Any]:
     args = train_args(run, out, settings, resume)
     record = {"run": str(run), "status": "running", "command": shlex.join(processes.training_command(args)),
               "settings": settings.as_dict(), "attempts": previous.get("attempts", 0) + 1, "host": os.uname().nodename,
-              "commit": code_commit(), "started": time.time()}  # fmt: skip
+              "commit": code_commit(), "hardware": report.hardware(), "started": time.time()}  # fmt: skip
     write_run_file(folder, record)
     start = time.monotonic()
     started: list = []

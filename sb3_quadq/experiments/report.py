@@ -94,6 +94,7 @@ def collect(out: Path) -> tuple[pd.DataFrame, pd.DataFrame, dict[Run, pd.DataFra
                 "wall_seconds": timing.get("wall_seconds", record.get("wall_seconds", np.nan)),
                 "train_steps_per_s": folder.train_steps_per_s if folder is not None else np.nan,
                 "eval_share": timing.get("eval_share", np.nan), "host": record.get("host"), "commit": record.get("commit"),
+                "hardware": record.get("hardware"),
                 "command": record.get("command", ""),
                 **run_settings(run, record),
                 "reward_weights": reward_weights(folder, run.env) if folder is not None else "default"}  # fmt: skip
@@ -530,8 +531,11 @@ def hardware() -> str:
     cpu = platform.processor() or platform.machine()
     cpuinfo = Path("/proc/cpuinfo")
     if cpuinfo.is_file():
-        models = [line.split(":", 1)[1].strip() for line in cpuinfo.read_text().splitlines() if line.startswith("model name")]
+        lines = cpuinfo.read_text().splitlines()
+        models = [line.split(":", 1)[1].strip() for line in lines if line.startswith("model name")]
         cpu = models[0] if models else cpu
+        flags = next((line.split(":", 1)[1].split() for line in lines if line.startswith("flags")), [])
+        cpu += " with AVX-512" if "avx512f" in flags else " without AVX-512"  # seeded runs match only alike
     memory = ""
     meminfo = Path("/proc/meminfo")
     if meminfo.is_file():
@@ -626,12 +630,17 @@ def excluded_lines(runs: pd.DataFrame) -> list[str]:
 
 
 def code_lines(info: dict[str, Any], runs: pd.DataFrame) -> list[str]:
-    """Which sb3-quadq commits trained the runs (from their ``run.json``) and which one wrote the report."""
+    """Which sb3-quadq commits and machines trained the runs (from their ``run.json``) and which commit wrote the
+    report: float rounding differs between CPUs (AVX-512 or not), so seeded runs repeat exactly only on alike ones."""
     started = started_runs(runs)
     commits = started["commit"].fillna("").value_counts() if len(started) else pd.Series(dtype=int)
     used = "; ".join(f"`{commit}` ({count} runs)" if commit else f"not recorded in run.json ({count} runs)"
                      for commit, count in commits.items()) or "–"  # fmt: skip
+    machines = started["hardware"].fillna("").value_counts() if len(started) and "hardware" in started else pd.Series()
+    trained_on = "; ".join(f"{machine} ({count} runs)" if machine else f"not recorded in run.json ({count} runs)"
+                           for machine, count in machines.items()) or "–"  # fmt: skip
     return [f"Code that trained the runs: sb3-quadq {used}",
+            f"Machines that trained the runs (each run's last attempt): {trained_on}",
             f"Report written by sb3-quadq `{info['git_commit'] or 'unknown (not a git checkout)'}`"]  # fmt: skip
 
 
