@@ -81,8 +81,10 @@ def test_archive_renders_the_same_report_and_a_restored_archive_extends_the_stud
     run = compare.Run("td3", "RampMerge-v1", 1)
     record = compare.read_run_file(run, fresh)
     compare.write_run_file(run.log_folder(fresh), {**record, "finished": record["finished"] + 1})
+    before = files(kept)
     with pytest.raises(SystemExit, match="already holds another finished td3/RampMerge-v1/seed1"):
         archive.archive(fresh, kept)
+    assert files(kept) == before  # nothing copied when one run conflicts
     # A copy cut short (its run.json already there) is not taken for the run: the next archive copies it whole.
     cut = archive.archive(fresh, tmp_path / "cut")[0][0]
     (cut.log_folder(tmp_path / "cut")).rename(cut.log_folder(tmp_path / "cut").with_name(f".seed{cut.seed}.partial"))

@@ -53,13 +53,15 @@ def archive(src: str | Path, dest: str | Path) -> tuple[list[Run], list[Run]]:
     if src.resolve() == dest.resolve():
         raise SystemExit(f"archive: error: SRC and DEST are the same folder ({src})")
     finished = [run for run in runs if read_run_file(run, src).get("status") == "done"]
-    copied = [run for run in finished if _copy_run(run, src, dest)]
+    copied = [run for run in finished if _needs_copy(run, src, dest)]  # every conflict found before anything is copied
+    for run in copied:
+        _copy_run(run, src, dest)
     merge_history(src / HISTORY, dest / HISTORY)
     return copied, [run for run in runs if run not in finished]
 
 
-def _copy_run(run: Run, src: Path, dest: Path) -> bool:
-    """Copy one finished run; ``False`` when ``dest`` has it already."""
+def _needs_copy(run: Run, src: Path, dest: Path) -> bool:
+    """Whether ``dest`` lacks this finished run (``False``: it has it already); an error if it holds another one."""
     record, held = read_run_file(run, src), read_run_file(run, dest)
     if held == record:
         return False
@@ -69,6 +71,10 @@ def _copy_run(run: Run, src: Path, dest: Path) -> bool:
                          "to replace it")  # fmt: skip
     if held.get("status") == "running" and still_running(held):
         raise SystemExit(f"archive: error: {run} is being trained in {dest} by pid {held['pid']}")
+    return True
+
+
+def _copy_run(run: Run, src: Path, dest: Path) -> None:
     target = run.log_folder(dest)
     partial = target.with_name(f".{target.name}.partial")  # a copy cut short is never taken for the run
     if partial.exists():
@@ -79,7 +85,6 @@ def _copy_run(run: Run, src: Path, dest: Path) -> bool:
     if target.exists():
         shutil.rmtree(target)  # an unfinished attempt: the finished run takes its place
     partial.rename(target)
-    return True
 
 
 def keep_first_and_last(path: Path) -> None:
