@@ -103,11 +103,8 @@ def keep_first_and_last(path: Path) -> None:
 
 def merge_history(src: Path, dest: Path) -> None:
     """Add the invocations of ``src`` that ``dest`` lacks; the history stays in time order."""
-    def read(path: Path) -> list[dict]:
-        return [json.loads(line) for line in path.read_text().splitlines() if line.strip()] if path.is_file() else []
-
-    held = read(dest)
-    merged = held + [invocation for invocation in read(src) if invocation not in held]
+    held = report.read_invocations(dest)
+    merged = held + [invocation for invocation in report.read_invocations(src) if invocation not in held]
     if len(merged) == len(held):
         return
     merged.sort(key=lambda invocation: invocation.get("time", 0.0))  # stable: equal times keep their order

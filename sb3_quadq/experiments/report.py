@@ -70,11 +70,15 @@ def run_order(run: Run) -> tuple[str, int, int]:
     return run.env, list(ENTRIES).index(run.name), run.seed
 
 
+def read_invocations(path: Path) -> list[dict[str, Any]]:
+    """The ``compare`` invocations recorded in ``path`` (``OUT/invocations.jsonl``), oldest first; none without it."""
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()] if path.is_file() else []
+
+
 def planned_runs(out: Path) -> list[Run]:
     """The matrix of the last ``compare`` invocation on ``out`` (runs not started yet included), from its record."""
-    history = out / "invocations.jsonl"
-    lines = [line for line in history.read_text().splitlines() if line.strip()] if history.is_file() else []
-    runs = json.loads(lines[-1]).get("runs", []) if lines else []
+    invocations = read_invocations(out / "invocations.jsonl")
+    runs = invocations[-1].get("runs", []) if invocations else []
     return [run for run in map(Run.parse, runs) if run.name in ENTRIES]
 
 
@@ -516,8 +520,7 @@ def provenance(out: Path) -> dict[str, Any]:
             versions[package] = importlib.metadata.version(package)
         except importlib.metadata.PackageNotFoundError:
             continue
-    invocations = [json.loads(line) for line in (out / "invocations.jsonl").read_text().splitlines() if line.strip()] \
-        if (out / "invocations.jsonl").is_file() else []  # fmt: skip
+    invocations = read_invocations(out / "invocations.jsonl")
     return {
         "versions": {"python": platform.python_version(), **versions},
         "git_commit": code_commit(),
