@@ -78,6 +78,8 @@ def default_config_file(algo: str) -> Path:
 
 #: Final exploration std as a fraction of the initial one (1.0: constant noise, the default).
 EXPLORATION_FINAL_RATIOS = [1.0, 0.5, 0.1]
+#: λ_T of the temporal smoothness term on μ (0: the paper's loss, the default).
+MU_SMOOTHNESS_COEFS = [0.0, 0.1, 1.0]
 
 
 def sample_quadq_params(trial: optuna.Trial, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
@@ -87,7 +89,7 @@ def sample_quadq_params(trial: optuna.Trial, n_actions: int, n_envs: int, additi
     Besides the paper's hyperparameters it samples the sample-efficiency options: ``n_steps`` (1, 3, 5),
     ``gradient_steps`` (1, 2, 4), ``twin_value`` (policy kwarg) and the exploration decay: ``exploration_final_ratio``
     (σ_final / σ_0 among :data:`EXPLORATION_FINAL_RATIOS`, 1.0 = constant noise) and, for a decay only,
-    ``exploration_fraction`` (0.1 to 1).
+    ``exploration_fraction`` (0.1 to 1); and the comfort option ``mu_smoothness_coef`` (:data:`MU_SMOOTHNESS_COEFS`).
     """
     one_minus_gamma = trial.suggest_float("one_minus_gamma", 0.005, 0.1, log=True)
     learning_rate = trial.suggest_float("learning_rate", 1e-4, 3e-3, log=True)
@@ -115,6 +117,7 @@ def sample_quadq_params(trial: optuna.Trial, n_actions: int, n_envs: int, additi
     }
     if sampled["exploration_final_ratio"] < 1.0:
         sampled["exploration_fraction"] = trial.suggest_float("exploration_fraction", 0.1, 1.0)
+    sampled["mu_smoothness_coef"] = trial.suggest_categorical("mu_smoothness_coef", MU_SMOOTHNESS_COEFS)
     trial.set_user_attr("gamma", 1 - one_minus_gamma)
     trial.set_user_attr("batch_size", 2**batch_size_pow)
     return convert_quadq_params(sampled)

@@ -109,8 +109,10 @@ def test_tensorboard_logging(tmp_path):
     assert all(event.value < 0 for event in accumulator.Scalars("train/m_eigenvalue_mean"))
 
 
-def test_pretraining_freezes_mu_then_trains_everything(point_mass_env):
-    model = QuadQ("QuadQPolicy", point_mass_env, seed=0, learning_starts=64, pretrain_steps=30, target_update_interval=1000)
+@pytest.mark.parametrize("mu_smoothness_coef", [0.0, 1.0])
+def test_pretraining_freezes_mu_then_trains_everything(point_mass_env, mu_smoothness_coef):
+    model = QuadQ("QuadQPolicy", point_mass_env, seed=0, learning_starts=64, pretrain_steps=30, target_update_interval=1000,
+                  mu_smoothness_coef=mu_smoothness_coef)  # fmt: skip
     model.learn(64)  # fills the buffer, no update yet
     mu_heads = ("a_max", "beta_sen", "t_trs")
     before = {name: params(model, name) for name in (*mu_heads, "m", "value")}
@@ -197,6 +199,8 @@ def test_non_finite_network_output_named():
         (dict(tau=0.0), ValueError, "tau"),
         (dict(loss="l1"), ValueError, "loss"),
         (dict(max_grad_norm=0.0), ValueError, "max_grad_norm"),
+        (dict(mu_smoothness_coef=-0.1), ValueError, "mu_smoothness_coef"),
+        (dict(mu_smoothness_coef=float("nan")), ValueError, "mu_smoothness_coef"),
         (dict(exploration_noise_std=-1.0), ValueError, "exploration_noise_std"),
         (dict(exploration_noise_final_std=-0.1), ValueError, "exploration_noise_final_std"),
         (dict(exploration_noise_final_std=0.05, exploration_fraction=0.0), ValueError, "exploration_fraction"),
@@ -302,7 +306,8 @@ def test_levers_off_train_as_the_defaults():
         model.learn(300)
         return [p.detach().clone() for p in model.q_net.parameters()]
 
-    levers_off = dict(n_steps=1, gradient_steps=1, exploration_noise_final_std=None, policy_kwargs=dict(twin_value=False))
+    levers_off = dict(n_steps=1, gradient_steps=1, exploration_noise_final_std=None, policy_kwargs=dict(twin_value=False),
+                      mu_smoothness_coef=0.0)  # fmt: skip
     assert same(run(), run(**levers_off))
 
 
@@ -344,3 +349,44 @@ def test_several_gradient_steps_per_env_step():
     model.learn(300)
     assert model._n_updates == 4 * (300 - 100)
     assert model.pretrain_steps == 80 and not model.pretraining
+
+
+@pytest.mark.parametrize("env_factory", [lambda: gym.make("Pendulum-v1"), PointMassEnv, lambda: gym.make("RampMerge-v1")])
+def test_mu_smoothness_is_the_mean_distance_computed_by_hand(env_factory):
+    """L_T = mean_i ‖μ(s_i) − μ(s'_i)‖₂ over a replay batch, μ from every head (as acting computes it)."""
+    model = QuadQ("QuadQPolicy", env_factory(), seed=0, mu_smoothness_coef=1.0, **FAST)
+    model.learn(100)
+    batch = model.replay_buffer.sample(32)
+    with th.no_grad():
+        mu, mu_next = model.q_net.mu(batch.observations), model.q_net.mu(batch.next_observations)
+        expected = th.sqrt(((mu - mu_next) ** 2).sum(dim=1)).mean()
+        assert expected > 0
+        assert th.allclose(model.mu_smoothness(mu, batch.next_observations), expected, rtol=1e-5)
+
+
+def test_mu_smoothness_trains_a_smoother_mu(point_mass_env):
+    """The same replay data, the same updates but for λ_T: with it, μ changes less from each s to its s'."""
+
+    def smoothness_after_training(coef):
+        model = QuadQ("QuadQPolicy", PointMassEnv(), seed=0, learning_starts=500, pretrain_steps=0, exploration_noise_std=0.5,
+                      mu_smoothness_coef=coef)  # fmt: skip
+        model.learn(500)  # the buffer only: no update yet, the same transitions for both
+        before = params(model, "a_max")
+        model.train(gradient_steps=300, batch_size=64)
+        assert not same(before, params(model, "a_max"))
+        data = model.replay_buffer._get_samples(np.arange(500))
+        with th.no_grad():
+            step_changes = model.q_net.mu(data.observations) - model.q_net.mu(data.next_observations)
+        return th.linalg.vector_norm(step_changes, dim=1).mean()
+
+    assert smoothness_after_training(3.0) < 0.5 * smoothness_after_training(0.0)
+
+
+def test_mu_smoothness_logged(tmp_path):
+    from stable_baselines3.common.logger import configure
+
+    model = QuadQ("QuadQPolicy", PointMassEnv(), seed=0, mu_smoothness_coef=0.5, **FAST)
+    model.set_logger(configure(str(tmp_path), ["csv"]))
+    model.learn(200)
+    header = (tmp_path / "progress.csv").read_text().splitlines()[0]
+    assert "train/mu_smoothness" in header.split(","), header

@@ -81,7 +81,7 @@ def test_sampler_samples_every_option_and_builds_quadq():
     """Random trials: each lever's every value comes up, the study's params convert to what the sampler returned and
     QuadQ takes every sampled set."""
     study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=0))
-    seen: dict[str, set] = {"n_steps": set(), "gradient_steps": set(), "twin_value": set(), "decay": set()}
+    seen: dict[str, set] = {"n_steps": set(), "gradient_steps": set(), "twin_value": set(), "decay": set(), "smooth": set()}
     for _ in range(25):
         trial = study.ask()
         hyperparams = zoo.sample_quadq_params(trial, n_actions=1, n_envs=1, additional_args={})
@@ -94,8 +94,11 @@ def test_sampler_samples_every_option_and_builds_quadq():
         seen["gradient_steps"].add(hyperparams["gradient_steps"])
         seen["twin_value"].add(hyperparams["policy_kwargs"]["twin_value"])
         seen["decay"].add(hyperparams.get("exploration_noise_final_std") is not None)
+        assert model.mu_smoothness_coef == hyperparams["mu_smoothness_coef"]
+        seen["smooth"].add(hyperparams["mu_smoothness_coef"])
         study.tell(trial, 0.0)
-    assert seen == {"n_steps": {1, 3, 5}, "gradient_steps": {1, 2, 4}, "twin_value": {False, True}, "decay": {False, True}}
+    assert seen == {"n_steps": {1, 3, 5}, "gradient_steps": {1, 2, 4}, "twin_value": {False, True}, "decay": {False, True},
+                    "smooth": set(zoo.MU_SMOOTHNESS_COEFS)}  # fmt: skip
 
 
 def resuming_manager(n_timesteps: int, log_interval: int) -> zoo.QuadQExperimentManager:

@@ -420,6 +420,15 @@ class QuadraticQNetwork(BaseModel):
         values = self.state_values(obs)
         return values if values.shape[1] == 1 else values.min(dim=1, keepdim=True).values
 
+    @property
+    def mu_heads(self) -> tuple[str, ...]:
+        """The heads μ(s) is computed from: the MLP action network's, or the three PID networks'."""
+        return ("mu",) if self.action_net == "mlp" else PID_HEADS
+
+    def mu_alone(self, obs: PyTorchObs) -> th.Tensor:
+        """μ(s) from the μ heads alone (with the other heads of a stacked network lying between them), for training."""
+        return self.mu_from_heads(obs, self.heads(obs, self.mu_heads))
+
     def mu(self, obs: PyTorchObs) -> th.Tensor:
         """The greedy action μ(s) in the normalised box, shape (batch, n_actions)."""
         # Every head: at the batch sizes of acting, slicing out the μ heads costs more ops than M and V's arithmetic.

@@ -15,7 +15,14 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.noise import ActionNoise, NormalActionNoise, VectorizedActionNoise
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
-from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, ReplayBufferSamples, Schedule, TrainFrequencyUnit
+from stable_baselines3.common.type_aliases import (
+    GymEnv,
+    MaybeCallback,
+    PyTorchObs,
+    ReplayBufferSamples,
+    Schedule,
+    TrainFrequencyUnit,
+)
 from stable_baselines3.common.utils import LinearSchedule, get_parameters_by_name, polyak_update
 from torch.nn import functional as F
 from torch.optim import optimizer as torch_optimizer
@@ -193,6 +200,12 @@ class QuadQ(OffPolicyAlgorithm):
         budget
     :param loss: ``"mse"`` (paper) or ``"huber"`` TD loss
     :param max_grad_norm: clip the gradient norm to this value (``None``: no clipping, as the paper)
+    :param mu_smoothness_coef: λ_T of CAPS' temporal smoothness (Mysore et al., "Regularizing Action Policies for
+        Smooth Control with Reinforcement Learning", ICRA 2021): λ_T · mean over the batch of ‖μ(s) − μ(s')‖₂ is added
+        to the loss after pre-training, s' being the transition's next observation (s_{t+K} with n-step returns), so
+        that the greedy action changes little from one step to the next. A comfort lever: μ trained by the TD loss
+        alone can settle on a high-gain PID whose action alternates from step to step (the ramp merge's speed-error
+        rate holds the ego's last acceleration). 0 (default): the paper's loss
     :param stats_window_size: Window size for the rollout logging
     :param tensorboard_log: the log location for tensorboard (if None, no logging)
     :param policy_kwargs: additional arguments to be passed to the policy on creation (see ``QuadQPolicy``; among
@@ -237,6 +250,7 @@ class QuadQ(OffPolicyAlgorithm):
         pretrain_steps: int | str = "auto",
         loss: str = "mse",
         max_grad_norm: float | None = None,
+        mu_smoothness_coef: float = 0.0,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -248,6 +262,8 @@ class QuadQ(OffPolicyAlgorithm):
         if target_update_interval is None:
             target_update_interval = 1_000 if tau == 1.0 else 1
         self._check_arguments(gamma, tau, pretrain_steps, target_update_interval, loss, max_grad_norm, exploration_noise_std)
+        if not 0 <= mu_smoothness_coef < math.inf:
+            raise ValueError(f"mu_smoothness_coef must be a finite number >= 0, got {mu_smoothness_coef}")
         self._check_exploration_schedule(exploration_noise_final_std, exploration_fraction, action_noise)
         _check_off_policy_arguments(policy, learning_rate, buffer_size, learning_starts, batch_size, train_freq,
                                     gradient_steps, n_steps)  # fmt: skip
@@ -286,6 +302,7 @@ class QuadQ(OffPolicyAlgorithm):
         self.pretrain_steps = pretrain_steps
         self.loss = loss
         self.max_grad_norm = max_grad_norm
+        self.mu_smoothness_coef = mu_smoothness_coef
         self.exploration_noise_std = exploration_noise_std
         self.exploration_noise_final_std = exploration_noise_final_std
         self.exploration_fraction = exploration_fraction
@@ -452,6 +469,9 @@ class QuadQ(OffPolicyAlgorithm):
                 penalty = None if pretraining else self.q_net.mu_bound_penalty(out["heads"])
                 if penalty is not None:
                     loss = loss + penalty
+                if self.mu_smoothness_coef > 0 and not pretraining:
+                    smoothness = self.mu_smoothness(out["mu"], replay_data.next_observations)
+                    loss = loss + self.mu_smoothness_coef * smoothness
                 loss_value = loss.item()
                 if not math.isfinite(loss_value):
                     self._raise_non_finite(loss_value, out, target)
@@ -460,6 +480,17 @@ class QuadQ(OffPolicyAlgorithm):
 
         if losses:
             self._record_train_stats(np.mean(losses), out, penalty, pretraining)
+            if self.mu_smoothness_coef > 0:
+                self.logger.record("train/mu_smoothness", 0.0 if pretraining else smoothness.item())
+
+    def mu_smoothness(self, mu: th.Tensor, next_observations: PyTorchObs) -> th.Tensor:
+        """
+        L_T = mean over the batch of ‖μ(s) − μ(s')‖₂, CAPS' temporal smoothness; both μ(s) and μ(s') get its gradient.
+
+        :param mu: μ(s) of the batch (the forward pass's), shape (batch, n_actions)
+        :param next_observations: the batch's next observations s'
+        """
+        return th.linalg.vector_norm(mu - self.q_net.mu_alone(next_observations), dim=1).mean()
 
     def td_loss(self, q: th.Tensor, target: th.Tensor) -> th.Tensor:
         """
