@@ -87,6 +87,7 @@ FAST_CONFIG = ROOT / "zoo_configs" / "quadq_fast.yml"
         ("quadq-fast-no-twin", ["policy_kwargs:dict(dict(twin_value=True), twin_value=False)"]),
         ("quadq-fast-1-gradient-step", ["gradient_steps:1"]),
         ("quadq-fast-constant-noise", ["exploration_noise_final_std:None"]),
+        ("quadq-fast-smooth", ["mu_smoothness_coef:0.3"]),
     ],
 )
 @pytest.mark.parametrize("env", ["RampMerge-v1", "LaneChange-v0"])
@@ -108,7 +109,8 @@ def test_commands_of_the_fast_entry_and_its_ablations(tmp_path, name, params, en
     for item in params:  # what train.py -params does with each (rl_zoo3's StoreDict evaluates the value)
         key, value = item.split(":", 1)
         assert eval(value) == {"n_steps": 1, "gradient_steps": 1, "exploration_noise_final_std": None,
-                               "policy_kwargs": {"twin_value": False}}[key]  # fmt: skip
+                               "policy_kwargs": {"twin_value": False}, "mu_smoothness_coef": 0.3}[key]  # fmt: skip
+    assert "mu_smoothness_coef" not in config  # the comfort option is added by quadq-fast-smooth, off in the config
     quadq = compare.train_command(compare.Run("quadq", env, 1), tmp_path, settings)
     assert quadq[quadq.index("--conf-file") + 1] == str(ROOT / "zoo_configs" / "quadq.yml")
 

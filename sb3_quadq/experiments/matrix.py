@@ -60,6 +60,11 @@ ENTRIES = {
     "quadq-fast-constant-noise": Entry(
         "quadq", "QuadQ-fast, constant noise", overrides={"exploration_noise_final_std": None}, conf_file=FAST
     ),
+    # A comfort option added to quadq-fast, not one of its levers: λ_T 0.3 from a one-seed pilot on RampMerge-v1
+    # (README, "Sample-efficiency options"; 1 and more cost success there).
+    "quadq-fast-smooth": Entry(
+        "quadq", "QuadQ-fast, smoothness λ_T 0.3", overrides={"mu_smoothness_coef": 0.3}, conf_file=FAST
+    ),
     # quadq_tuned.yml's settings with reward weights from the tuning study's Pareto front (docs/results/tuning): run
     # them beside "quadq" with --conf-file quadq=zoo_configs/quadq_tuned.yml to compare the paper's weights with them.
     "quadq-rewards-comfort": Entry("quadq", "QuadQ, front's comfort weights", conf_file="quadq_rewards_comfort.yml"),
