@@ -14,8 +14,8 @@
 # with these seeds no single option can be credited. The 5-seed study on one CPU kind (docs/results/lane_change_60k):
 # first >= 90 % at 50k, 25k, 5k, never, never; last checkpoint 96, 89, 100, 63, 41 % (the two low seeds fail the
 # changes to one side), against SAC gamma 0.99's 30k, never, 45k, 50k, 40k and 94, 86, 95, 98, 95 %. With constant
-# noise instead of the decay (quadq-fast-constant-noise) seed 4 reaches 90 % at 20k and ends at 98 %: one seed, so
-# the decay stays until more seeds say otherwise.
+# noise instead of the decay (quadq-fast-constant-noise) seeds 0, 3, 4 reach 90 % at 25k, 15k, 20k and end at 100,
+# 99, 98 %; the decay stays here because on the merge constant noise was worse on 2 of 3 seeds (ablations_merge).
 # RampMerge-v1 (docs/results/sample_efficiency_merge: 100k steps, 12 x 100 checkpoints, seeds 0-2): last checkpoint
 # 87, 84, 80 % (first >= 90 %: 66.7k, never, never), against 40, 59, 80 % for quadq_tuned.yml and 37, 32, 31 % for
 # SAC (zoo_configs/sac.yml, never above 49 %) at the same budget (TD3 / DDPG: 25 / 27 %); no collisions.
