@@ -364,7 +364,7 @@ def test_mu_smoothness_is_the_mean_distance_computed_by_hand(env_factory):
         assert th.allclose(model.mu_smoothness(mu, batch.next_observations), expected, rtol=1e-5)
 
 
-def test_mu_smoothness_trains_a_smoother_mu(point_mass_env):
+def test_mu_smoothness_trains_a_smoother_mu():
     """The same replay data, the same updates but for λ_T: with it, μ changes less from each s to its s'."""
 
     def smoothness_after_training(coef):

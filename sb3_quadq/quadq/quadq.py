@@ -261,9 +261,8 @@ class QuadQ(OffPolicyAlgorithm):
     ):
         if target_update_interval is None:
             target_update_interval = 1_000 if tau == 1.0 else 1
-        self._check_arguments(gamma, tau, pretrain_steps, target_update_interval, loss, max_grad_norm, exploration_noise_std)
-        if not 0 <= mu_smoothness_coef < math.inf:
-            raise ValueError(f"mu_smoothness_coef must be a finite number >= 0, got {mu_smoothness_coef}")
+        self._check_arguments(gamma, tau, pretrain_steps, target_update_interval, loss, max_grad_norm, exploration_noise_std,
+                              mu_smoothness_coef)  # fmt: skip
         self._check_exploration_schedule(exploration_noise_final_std, exploration_fraction, action_noise)
         _check_off_policy_arguments(policy, learning_rate, buffer_size, learning_starts, batch_size, train_freq,
                                     gradient_steps, n_steps)  # fmt: skip
@@ -319,6 +318,7 @@ class QuadQ(OffPolicyAlgorithm):
         loss: str,
         max_grad_norm: float | None,
         exploration_noise_std: float,
+        mu_smoothness_coef: float,
     ) -> None:
         if not 0.0 <= gamma <= 1.0:
             raise ValueError(f"gamma must be in [0, 1], got {gamma}")
@@ -332,8 +332,9 @@ class QuadQ(OffPolicyAlgorithm):
             raise ValueError(f"loss must be one of {LOSSES}, got {loss!r}")
         if max_grad_norm is not None and not max_grad_norm > 0:
             raise ValueError(f"max_grad_norm must be > 0 or None, got {max_grad_norm}")
-        if not 0 <= exploration_noise_std < math.inf:
-            raise ValueError(f"exploration_noise_std must be a finite number >= 0, got {exploration_noise_std}")
+        for name, value in (("exploration_noise_std", exploration_noise_std), ("mu_smoothness_coef", mu_smoothness_coef)):
+            if not 0 <= value < math.inf:
+                raise ValueError(f"{name} must be a finite number >= 0, got {value}")
 
     @staticmethod
     def _check_exploration_schedule(final_std: float | None, fraction: float, action_noise: ActionNoise | None) -> None:
