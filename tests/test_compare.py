@@ -1,6 +1,7 @@
 """``python -m sb3_quadq.experiments.compare``: a tiny matrix end to end (local pool and Ray), rerun/retry, the report
 in Chromium."""
 
+import inspect
 import json
 import os
 import shutil
@@ -16,6 +17,7 @@ import pytest
 import yaml
 from chromium_check import check_in_chromium
 
+from sb3_quadq import QuadQ
 from sb3_quadq.experiments import compare, processes, report
 from sb3_quadq.run_folder import read_state
 
@@ -87,6 +89,7 @@ FAST_CONFIG = ROOT / "zoo_configs" / "quadq_fast.yml"
         ("quadq-fast-no-twin", ["policy_kwargs:dict(dict(twin_value=True), twin_value=False)"]),
         ("quadq-fast-1-gradient-step", ["gradient_steps:1"]),
         ("quadq-fast-constant-noise", ["exploration_noise_final_std:None"]),
+        ("quadq-fast-noise-decay", ["exploration_noise_final_std:0.02"]),
         ("quadq-fast-smooth", ["mu_smoothness_coef:0.3"]),
     ],
 )
@@ -104,15 +107,36 @@ def test_commands_of_the_fast_entry_and_its_ablations(tmp_path, name, params, en
     else:
         assert "-params" not in command
     config = compare.config_entry(FAST_CONFIG, env)  # the options the ablations turn off are on in the config
-    assert config["n_steps"] > 1 and config["gradient_steps"] > 1 and config["exploration_noise_final_std"] is not None
+    assert config["n_steps"] > 1 and config["gradient_steps"] > 1
+    decays = {"RampMerge-v1": True, "LaneChange-v0": False}[env]  # the noise schedule is per task
+    assert (config.get("exploration_noise_final_std") is not None) == decays and config["exploration_fraction"] == 0.5
     assert eval(config["policy_kwargs"]) == {"twin_value": True}
     for item in params:  # what train.py -params does with each (rl_zoo3's StoreDict evaluates the value)
         key, value = item.split(":", 1)
-        assert eval(value) == {"n_steps": 1, "gradient_steps": 1, "exploration_noise_final_std": None,
-                               "policy_kwargs": {"twin_value": False}, "mu_smoothness_coef": 0.3}[key]  # fmt: skip
+        expected = {"n_steps": 1, "gradient_steps": 1, "policy_kwargs": {"twin_value": False}, "mu_smoothness_coef": 0.3,
+                    "exploration_noise_final_std": 0.02 if name.endswith("decay") else None}  # fmt: skip
+        assert eval(value) == expected[key]
     assert "mu_smoothness_coef" not in config  # the comfort option is added by quadq-fast-smooth, off in the config
     quadq = compare.train_command(compare.Run("quadq", env, 1), tmp_path, settings)
     assert quadq[quadq.index("--conf-file") + 1] == str(ROOT / "zoo_configs" / "quadq.yml")
+
+
+@pytest.mark.parametrize(("env", "own", "other"), [("LaneChange-v0", "quadq-fast-constant-noise", "quadq-fast-noise-decay"),
+                                                   ("RampMerge-v1", "quadq-fast-noise-decay", "quadq-fast-constant-noise")])
+def test_the_noise_entry_of_a_tasks_own_schedule_is_quadq_fast(env, own, other):
+    """The noise schedule is per task: the entry with the task's own schedule builds quadq-fast's QuadQ argument for
+    argument (so the lane study's constant-noise runs are quadq-fast's), the other entry does not."""
+    config = compare.config_entry(FAST_CONFIG, env)
+
+    def quadq_arguments(entry: str) -> dict:
+        hyperparams = {**config, **compare.ENTRIES[entry].overrides}
+        del hyperparams["n_timesteps"], hyperparams["policy"]  # the zoo's, not QuadQ's
+        bound = inspect.signature(QuadQ).bind_partial(**hyperparams)
+        bound.apply_defaults()
+        return dict(bound.arguments)
+
+    assert quadq_arguments(own) == quadq_arguments("quadq-fast")
+    assert quadq_arguments(other) != quadq_arguments("quadq-fast")
 
 
 def test_conf_file_replaces_the_config_of_an_algo_or_of_an_entrys_own(tmp_path):

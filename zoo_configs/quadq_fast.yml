@@ -49,7 +49,7 @@ LaneChange-v0:
   n_steps: 3
   gradient_steps: 2
   policy_kwargs: "dict(twin_value=True)"
-  exploration_noise_final_std: 0.02
+  # Constant noise: no exploration_noise_final_std (the fraction is quadq-fast-noise-decay's, the merge's schedule).
   exploration_fraction: 0.5
 
 RampMerge-v1:

@@ -13,7 +13,8 @@ log folder; ``OUT/runs/<algo>/<env>/seed<S>/run.json`` records its command and s
 Ablations of QuadQ are entries of ``--algos``: ``quadq-mlp`` (the plain MLP action network, i.e. NAF) and
 ``quadq-no-pretrain`` (``pretrain_steps: 0``); both start from QuadQ's config. ``quadq-fast`` is QuadQ with the
 sample-efficiency options on (``zoo_configs/quadq_fast.yml``), and each of ``quadq-fast-no-nstep``,
-``quadq-fast-no-twin``, ``quadq-fast-1-gradient-step`` and ``quadq-fast-constant-noise`` turns one of them off;
+``quadq-fast-no-twin`` and ``quadq-fast-1-gradient-step`` turns one of them off, and ``quadq-fast-constant-noise``
+(on the merge) or ``quadq-fast-noise-decay`` (on the lane change) swaps the task's noise schedule for the other's;
 ``quadq-fast-smooth`` adds the comfort option ``mu_smoothness_coef`` (λ_T 0.3) to them.
 ``ddpg-gamma-0.99``, ``td3-gamma-0.99`` and ``sac-gamma-0.99`` are the baselines' committed configs at QuadQ's
 discount, γ = 0.99 (their lane-change and ramp-merge configs have 0.95; the joint tasks' already 0.99).

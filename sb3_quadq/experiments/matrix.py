@@ -57,8 +57,13 @@ ENTRIES = {
     "quadq-fast-1-gradient-step": Entry(
         "quadq", "QuadQ-fast, 1 gradient step", overrides={"gradient_steps": 1}, conf_file=FAST
     ),
+    # The noise schedule is per task in quadq_fast.yml (decay on the merge, constant on the lane change): each of these
+    # two is quadq-fast itself on the task whose config already has its schedule.
     "quadq-fast-constant-noise": Entry(
         "quadq", "QuadQ-fast, constant noise", overrides={"exploration_noise_final_std": None}, conf_file=FAST
+    ),
+    "quadq-fast-noise-decay": Entry(
+        "quadq", "QuadQ-fast, noise decay", overrides={"exploration_noise_final_std": 0.02}, conf_file=FAST
     ),
     # A comfort option added to quadq-fast, not one of its levers: λ_T 0.3 from a one-seed pilot on RampMerge-v1
     # (README, "Sample-efficiency options"; 1 and more cost success there).
