@@ -152,6 +152,13 @@ class RunFolder:
         path = self.path / env_id / "config.yml"
         return dict(yaml.load(path.read_text(), Loader=yaml.UnsafeLoader) or {}) if path.is_file() else {}
 
+    def changed_hyperparams(self, env_id: str, hyperparams: dict[str, Any]) -> list[str]:
+        """How ``hyperparams`` differ from those recorded (``KEY recorded -> given``); empty when none were recorded."""
+        recorded, unset = self.hyperparams(env_id), "(not set)"
+        keys = sorted(set(recorded) | set(hyperparams)) if recorded else []
+        return [f"{key} {recorded.get(key, unset)!r} -> {hyperparams.get(key, unset)!r}"
+                for key in keys if recorded.get(key, unset) != hyperparams.get(key, unset)]  # fmt: skip
+
     @property
     def algo(self) -> str:
         return str(self.args.get("algo", self.path.parent.name))

@@ -363,12 +363,7 @@ class QuadQExperimentManager(ExperimentManager):
         overwritten with them, describing a run that never happened.
         """
         params_dir = Path(self.save_path) / self.env_name.gym_id
-        differences = []
-        recorded = RunFolder(self.save_path).hyperparams(self.env_name.gym_id)
-        for key in sorted(set(recorded) | set(saved_hyperparams)) if recorded else []:
-            before, now = recorded.get(key, "(not set)"), saved_hyperparams.get(key, "(not set)")
-            if before != now:
-                differences.append(f"{key} {before!r} -> {now!r}")
+        differences = RunFolder(self.save_path).changed_hyperparams(self.env_name.gym_id, saved_hyperparams)
         args = self.recorded_args
         if "seed" in args and args["seed"] != self.seed:
             if self.options.seed_given:

@@ -2,10 +2,13 @@
 from them alone, and the study extended from them in a fresh folder."""
 
 import json
+import shutil
+from collections import OrderedDict
 from pathlib import Path
 
 import pandas as pd
 import pytest
+import yaml
 
 from sb3_quadq import cli, plots
 from sb3_quadq.experiments import archive, compare, report
@@ -133,3 +136,33 @@ def test_runs_finished_in_another_checkout_or_invocation_have_the_same_settings(
     for other in (settings(str(ROOT), n_timesteps=300), mine):  # another budget, another config of its own
         with pytest.raises(SystemExit, match="was run with"):
             compare.is_finished(run, tmp_path, other)
+
+
+def test_a_finished_run_whose_config_content_changed_is_refused(tmp_path):
+    """Settings name the config by path; a run trained before that file (or its entry's ``-params``) changed is refused,
+    not reported under hyperparameters it never had (what rl_zoo3 recorded in config.yml is compared)."""
+    config = tmp_path / "zoo_configs" / "quadq_fast.yml"
+    config.parent.mkdir()
+    shutil.copyfile(ROOT / "zoo_configs" / "quadq_fast.yml", config)
+    settings = compare.Settings(200, 2, 3, {"quadq_fast": str(config)}, ["gamma:0.95"])
+    run = compare.Run("quadq-fast-no-twin", "RampMerge-v1", 0)
+    recorded = compare.expected_hyperparams(run, settings)
+    assert recorded["gamma"] == 0.95 and recorded["policy_kwargs"] == {"twin_value": False}  # evaluated as -params are
+    assert recorded["n_steps"] == yaml.safe_load(config.read_text())["RampMerge-v1"]["n_steps"]
+    params_dir = run.log_folder(tmp_path / "out") / "quadq" / "RampMerge-v1_1" / "RampMerge-v1"
+    params_dir.mkdir(parents=True)
+    (params_dir / "config.yml").write_text(yaml.dump(OrderedDict(sorted(recorded.items()))))  # as rl_zoo3 saves it
+    compare.write_run_file(run.log_folder(tmp_path / "out"), {"status": "done", "settings": settings.as_dict()})
+    assert compare.is_finished(run, tmp_path / "out", settings)
+
+    text = config.read_text().replace("gradient_steps: 2", "gradient_steps: 4")  # same path, other content
+    assert text != config.read_text()
+    config.write_text(text)
+    with pytest.raises(SystemExit, match=r"other hyperparameters .*gradient_steps 2 -> 4"):
+        compare.is_finished(run, tmp_path / "out", settings)
+    shutil.copyfile(ROOT / "zoo_configs" / "quadq_fast.yml", config)
+    assert compare.is_finished(run, tmp_path / "out", settings)
+    recorded["policy_kwargs"] = {"twin_value": True}  # a run of quadq-fast filed under its ablation
+    (params_dir / "config.yml").write_text(yaml.dump(OrderedDict(sorted(recorded.items()))))
+    with pytest.raises(SystemExit, match=r"policy_kwargs \{'twin_value': True\} -> \{'twin_value': False\}"):
+        compare.is_finished(run, tmp_path / "out", settings)

@@ -26,7 +26,9 @@ starts no queued run; the command then exits with 130.
 ``--report-only`` re-renders the report (:mod:`sb3_quadq.experiments.report`) from the runs in ``OUT``.
 ``python -m sb3_quadq.experiments.archive OUT DEST`` keeps the finished runs without their models (to commit them, and
 to restore them into another folder and add runs to the study); a restored run counts as finished when its settings
-match, its zoo config compared by its path from ``zoo_configs/`` on (the checkout may be elsewhere).
+match, its zoo config compared by its path from ``zoo_configs/`` on (the checkout may be elsewhere). A finished run
+whose recorded hyperparameters (``config.yml``) are not what its config entry and ``-params`` give now (the file was
+edited since) is an error, not reused: move it to an entry that describes it, or use another ``OUT``.
 
 Runs go to a local pool of ``--n-jobs`` processes (one torch thread each), or with ``--backend ray`` to a Ray cluster
 (``--address``, default: a local Ray instance) as tasks of one CPU each. With several machines ``OUT`` must be a
@@ -49,6 +51,7 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+from rl_zoo3.utils import StoreDict
 
 from sb3_quadq.experiments import processes, report
 from sb3_quadq.experiments.matrix import ENTRIES, RUN_FILE, Entry, Run, code_commit, read_run_file
@@ -124,7 +127,30 @@ def is_finished(run: Run, out: Path, settings: Settings) -> bool:
             f"compare: error: {run} in {out} was run with {record.get('settings')}, not {settings.as_dict()}; "
             "use another --out or delete that run folder"
         )
+    changed = changed_hyperparams(run, out, settings)
+    if changed:  # same config path, other content: reusing the run would report it under settings it never had
+        raise SystemExit(
+            f"compare: error: {run} in {out} was trained with other hyperparameters than "
+            f"{settings.conf_files[run.entry.config_name]} and its entry give now ({'; '.join(changed)}); "
+            "use another --out, or move that run folder to an entry that describes it"
+        )
     return True
+
+
+def expected_hyperparams(run: Run, settings: Settings) -> dict[str, Any]:
+    """The hyperparameters train.py records in ``config.yml`` for ``run``: its config entry, ``-params`` applied."""
+    conf_file = Path(settings.conf_files[run.entry.config_name])
+    hyperparams = config_entry(conf_file, run.env)
+    parser = argparse.ArgumentParser()
+    parser.add_argument("-params", nargs="+", action=StoreDict, default={})  # evaluated as train.py does
+    hyperparams.update(parser.parse_args(hyperparam_args(run, conf_file, settings.hyperparams)).params)
+    return hyperparams
+
+
+def changed_hyperparams(run: Run, out: Path, settings: Settings) -> list[str]:
+    """How the hyperparameters recorded by a run differ from what ``settings`` give it now (``KEY recorded -> now``)."""
+    run_folder = run.run_folder(out)
+    return [] if run_folder is None else run_folder.changed_hyperparams(run.env, expected_hyperparams(run, settings))
 
 
 def settings_of(run: Run, settings: dict[str, Any] | None) -> dict[str, Any] | None:
