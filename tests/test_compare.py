@@ -592,3 +592,18 @@ def test_report_names_the_machines_that_trained_the_runs(tmp_path):
     for part in ("Linux, Intel Xeon with AVX-512 (1 runs)", "Linux, AMD EPYC without AVX-512 (1 runs)",
                  "not recorded in run.json (1 runs)"):  # fmt: skip
         assert part in line
+
+
+def test_report_shows_the_note_of_a_moved_run(tmp_path):
+    """A run moved to another entry keeps its command as it ran; its run.json ``note`` says why, in the runs table."""
+    for seed in (0, 1):
+        fake_compare_run(tmp_path, "quadq-fast-noise-decay", "LaneChange-v0", seed, [1.0, 0.0], [1.0, 1.0])
+    report.write_report(tmp_path)
+    assert "| note |" not in (tmp_path / "report.md").read_text()  # no run has one: no column
+    folder = compare.Run("quadq-fast-noise-decay", "LaneChange-v0", 1).log_folder(tmp_path)
+    note = "run as quadq-fast when quadq_fast.yml decayed the noise on LaneChange-v0"
+    compare.write_run_file(folder, {"status": "done", "command": "x", "note": note})
+    report.write_report(tmp_path)
+    md, page = (tmp_path / "report.md").read_text(), (tmp_path / "report.html").read_text()
+    assert "| command | note |" in md and f"| `x` | {note} |" in md and "| `x` |  |" in md
+    assert f"<td>{note}</td>" in page

@@ -99,7 +99,7 @@ def collect(out: Path) -> tuple[pd.DataFrame, pd.DataFrame, dict[Run, pd.DataFra
                 "train_steps_per_s": folder.train_steps_per_s if folder is not None else np.nan,
                 "eval_share": timing.get("eval_share", np.nan), "host": record.get("host"), "commit": record.get("commit"),
                 "hardware": record.get("hardware"),
-                "command": record.get("command", ""),
+                "command": record.get("command", ""), "note": record.get("note", ""),
                 **run_settings(run, record),
                 "reward_weights": reward_weights(folder, run.env) if folder is not None else "default"}  # fmt: skip
         run_rows.append(info)
@@ -705,6 +705,8 @@ def run_table(runs: pd.DataFrame, markdown: bool = True) -> pd.DataFrame:
     table["wall_seconds"] = (table["wall_seconds"] / 60).map(lambda v: _number(v, 1))
     table["train_steps_per_s"] = table["train_steps_per_s"].map(lambda v: _number(v, 0))
     table["command"] = table["command"].map(lambda c: f"`{c}`" if c and markdown else c)
+    if runs["note"].fillna("").astype(bool).any():  # run.json's own note, e.g. why a run was moved to its entry
+        table["note"] = runs["note"].fillna("")
     return table.rename(columns={"wall_seconds": "wall-clock [min]", "train_steps_per_s": "train steps/s"})
 
 
