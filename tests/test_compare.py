@@ -139,6 +139,21 @@ def test_the_noise_entry_of_a_tasks_own_schedule_is_quadq_fast(env, own, other):
     assert quadq_arguments(other) != quadq_arguments("quadq-fast")
 
 
+def test_quadq_tuned_is_quadq_fast_without_its_options(tmp_path):
+    """quadq-tuned trains quadq_tuned.yml as it is; quadq_fast.yml is that config with the four options added."""
+    args = compare.parse_args(["--out", str(tmp_path), "--algos", "quadq-tuned", "quadq-fast"])
+    tuned = ROOT / "zoo_configs" / "quadq_tuned.yml"
+    assert args.conf_files == {"quadq_tuned": str(tuned), "quadq_fast": str(FAST_CONFIG)}
+    settings = compare.Settings(None, 2, 3, args.conf_files, [])
+    command = compare.train_command(compare.Run("quadq-tuned", "LaneChange-v0", 0), tmp_path, settings)
+    assert command[command.index("--conf-file") + 1] == str(tuned) and "-params" not in command
+    options = {"n_steps", "gradient_steps", "policy_kwargs", "exploration_noise_final_std", "exploration_fraction"}
+    for env in ("LaneChange-v0", "RampMerge-v1"):
+        base, fast = compare.config_entry(tuned, env), compare.config_entry(FAST_CONFIG, env)
+        assert {key: value for key, value in fast.items() if key not in options} == base, env
+        assert not options & set(base), env
+
+
 def test_conf_file_replaces_the_config_of_an_algo_or_of_an_entrys_own(tmp_path):
     mine, fast = tmp_path / "mine.yml", tmp_path / "fast.yml"
     mine.write_text("RampMerge-v1: {}")

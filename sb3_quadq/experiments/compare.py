@@ -11,7 +11,8 @@ algorithm (the config's, or ``--n-timesteps``) and the checkpoint evaluation (``
 log folder; ``OUT/runs/<algo>/<env>/seed<S>/run.json`` records its command and status.
 
 Ablations of QuadQ are entries of ``--algos``: ``quadq-mlp`` (the plain MLP action network, i.e. NAF) and
-``quadq-no-pretrain`` (``pretrain_steps: 0``); both start from QuadQ's config. ``quadq-fast`` is QuadQ with the
+``quadq-no-pretrain`` (``pretrain_steps: 0``); both start from QuadQ's config. ``quadq-tuned`` runs
+``zoo_configs/quadq_tuned.yml`` (γ 0.99, a large buffer, linear learning-rate decay). ``quadq-fast`` is QuadQ with the
 sample-efficiency options on (``zoo_configs/quadq_fast.yml``), and each of ``quadq-fast-no-nstep``,
 ``quadq-fast-no-twin`` and ``quadq-fast-1-gradient-step`` turns one of them off, and ``quadq-fast-constant-noise``
 (on the merge) or ``quadq-fast-noise-decay`` (on the lane change) swaps the task's noise schedule for the other's;

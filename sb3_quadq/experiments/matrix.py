@@ -49,6 +49,8 @@ FAST = "quadq_fast.yml"
 
 ENTRIES = {
     "quadq": Entry("quadq", "QuadQ"),
+    # quadq_fast.yml's base: its settings and budgets without the four options, so the report shows what they are worth.
+    "quadq-tuned": Entry("quadq", "QuadQ-tuned", conf_file="quadq_tuned.yml"),
     "quadq-mlp": Entry("quadq", "QuadQ, MLP action net (NAF)", policy_kwargs={"action_net": "mlp"}),
     "quadq-no-pretrain": Entry("quadq", "QuadQ, no pre-training", overrides={"pretrain_steps": 0}),
     "quadq-fast": Entry("quadq", "QuadQ-fast", conf_file=FAST),
