@@ -1,21 +1,22 @@
 # QuadQ with the sample-efficiency options on (issue 16): the config of `compare --algos quadq-fast` and of its
-# ablations (quadq-fast-no-nstep, quadq-fast-no-twin, quadq-fast-1-gradient-step, quadq-fast-constant-noise), or
+# ablations (quadq-fast-no-nstep, quadq-fast-no-twin, quadq-fast-1-gradient-step, and quadq-fast-constant-noise on the
+# merge / quadq-fast-noise-decay on the lane change, the other task's noise schedule), or
 #   python train.py --algo quadq --env RampMerge-v1 --conf-file zoo_configs/quadq_fast.yml
 #
-# MEASURED IN PILOTS, not in issue 16's 5-seed study. The lane change (docs/results/sample_efficiency_pilot: 60k steps,
+# The lane change, first in a pilot (docs/results/sample_efficiency_pilot: 60k steps,
 # 12 x 100 checkpoints; one seed for three of the ablations). First checkpoint at >= 90 % success, by seed:
-#   this file (all four options)        never, 20k, 5k, 35k, 5k    last checkpoint 59, 99, 97, 99, 88 %
+#   this file then (noise decay)        never, 20k, 5k, 35k, 5k    last checkpoint 59, 99, 97, 99, 88 %
 #   without twin V (quadq-fast-no-twin) 5k, 5k, 10k, 5k, never     last checkpoint 92, 94, 99, 95, 71 %
 #   quadq_tuned.yml (no option)         25k, 50k, 45k              last checkpoint 100, 100, 95 %
 #   SAC (zoo_configs/sac.yml), gamma 0.95 / 0.99  55k, 60k / 30k, 45k, 35k
 #   seed 0 only: 1-step returns 45k, 1 gradient step never (51 %), constant noise 5k.
 # So on the lane change the options cut the steps to 90 % from a median 45k to 5k-12.5k on the seeds that get
 # there, but one seed in five of each variant never does (it settles on a policy that fails part of the changes);
-# with these seeds no single option can be credited. The 5-seed study on one CPU kind (docs/results/lane_change_60k):
-# first >= 90 % at 50k, 25k, 5k, never, never; last checkpoint 96, 89, 100, 63, 41 % (the two low seeds fail the
-# changes to one side), against SAC gamma 0.99's 30k, never, 45k, 50k, 40k and 94, 86, 95, 98, 95 %. With constant
-# noise instead of the decay (quadq-fast-constant-noise) seeds 0, 3, 4 reach 90 % at 25k, 15k, 20k and end at 100,
-# 99, 98 %; the decay stays here because on the merge constant noise was worse on 2 of 3 seeds (ablations_merge).
+# with these seeds no single option can be credited. Then the 5-seed study (docs/results/lane_change_60k, 60k steps):
+# with this entry (constant noise) first >= 90 % at 25k, 15k, 10k, 15k, 20k and last checkpoint 100, 100, 100, 100,
+# 99 %; with the merge's noise decay (quadq-fast-noise-decay, this entry until 1f061d1) 50k, 25k, 5k, never, never
+# and 96, 89, 100, 63, 41 % (the two low seeds fail the changes to one side); SAC gamma 0.99 30k, never, 45k, 50k,
+# 40k and 94, 86, 95, 98, 95 %. The merge keeps the decay: there constant noise was worse on 2 of 3 seeds.
 # RampMerge-v1 (docs/results/sample_efficiency_merge: 100k steps, 12 x 100 checkpoints, seeds 0-2): last checkpoint
 # 87, 84, 80 % (first >= 90 %: 66.7k, never, never), against 40, 59, 80 % for quadq_tuned.yml and 37, 32, 31 % for
 # SAC (zoo_configs/sac.yml, never above 49 %) at the same budget (TD3 / DDPG: 25 / 27 %); no collisions.
@@ -32,8 +33,8 @@
 # - gradient_steps: 2    two updates per env step (pretrain_steps counts gradient steps: 1000 of them now end 500
 #                        env steps after learning_starts);
 # - policy_kwargs twin_value=True    two V heads, the TD target bootstrapping from their minimum;
-# - exploration_noise_final_std: 0.02 with exploration_fraction: 0.5    the noise std decays linearly from the
-#                        tuned 0.1 to 0.02 over the first half of the run, then stays there.
+# - exploration_noise_final_std: 0.02 with exploration_fraction: 0.5 (RampMerge-v1 only)    the noise std decays
+#                        linearly from the tuned 0.1 to 0.02 over the first half of the run, then stays there.
 LaneChange-v0:
   n_timesteps: 160000
   policy: 'QuadQPolicy'

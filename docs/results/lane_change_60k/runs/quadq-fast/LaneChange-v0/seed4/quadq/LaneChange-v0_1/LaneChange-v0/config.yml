@@ -5,8 +5,6 @@
     - 100000
   - - exploration_fraction
     - 0.5
-  - - exploration_noise_final_std
-    - 0.02
   - - exploration_noise_std
     - 0.1
   - - gamma
