@@ -583,6 +583,7 @@ def test_report_settings_come_from_every_runs_record(tmp_path):
         (["quadq-fast-no-twin", "quadq-fast", "quadq-fast-no-nstep"], "QuadQ-fast and its ablations"),
         (["sac", "quadq-fast", "quadq"], "QuadQ-fast against QuadQ and SAC"),
         (["sac-gamma-0.99", "td3"], "TD3 against SAC, γ 0.99"),
+        (["quadq-fast", "quadq", "td3-gamma-0.99", "sac-gamma-0.99"], "QuadQ-fast against QuadQ; TD3, γ 0.99 and SAC, γ 0.99"),
     ],
 )
 def test_report_title_names_what_it_compares(tmp_path, algos, title):

@@ -658,7 +658,8 @@ def report_title(runs: pd.DataFrame) -> str:
     others = [ENTRIES[n].label for n in names if n != reference and n not in ablations]
     title = f"{label} and its ablations" if ablations else label
     if others:
-        title += " against " + (f"{', '.join(others[:-1])} and {others[-1]}" if len(others) > 1 else others[0])
+        separator = "; " if any("," in other for other in others) else ", "  # labels such as "SAC, γ 0.99" stay whole
+        title += " against " + (f"{separator.join(others[:-1])} and {others[-1]}" if len(others) > 1 else others[0])
     return title
 
 
