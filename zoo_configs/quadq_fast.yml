@@ -16,7 +16,9 @@
 # with this entry (constant noise) first >= 90 % at 25k, 15k, 10k, 15k, 20k and last checkpoint 100, 100, 100, 100,
 # 99 %; with the merge's noise decay (quadq-fast-noise-decay, this entry until 1f061d1) 50k, 25k, 5k, never, never
 # and 96, 89, 100, 63, 41 % (the two low seeds fail the changes to one side); SAC gamma 0.99 30k, never, 45k, 50k,
-# 40k and 94, 86, 95, 98, 95 %. The merge keeps the decay: there constant noise was worse on 2 of 3 seeds.
+# 40k and 94, 86, 95, 98, 95 %; quadq_tuned.yml (quadq-tuned, none of the options) 15k, 40k, 55k, never, 40k and 99,
+# 100, 99, 86, 100 %, with a lower RMS jerk (0.99 against 1.58 m/s^3; SAC 1.57).
+# The merge keeps the decay: there constant noise was worse on 2 of 3 seeds.
 # RampMerge-v1 (docs/results/sample_efficiency_merge: 100k steps, 12 x 100 checkpoints, seeds 0-2): last checkpoint
 # 87, 84, 80 % (first >= 90 %: 66.7k, never, never), against 40, 59, 80 % for quadq_tuned.yml and 37, 32, 31 % for
 # SAC (zoo_configs/sac.yml, never above 49 %) at the same budget (TD3 / DDPG: 25 / 27 %); no collisions.
