@@ -146,6 +146,43 @@ def test_pid_error_to_action_mapping():
     assert policy.q_net.error_to_action.shape == (2, 3)
 
 
+def test_pid_rate_mask_drops_the_derivative_term_of_the_masked_channels():
+    obs_space = spaces.Dict(
+        {
+            "observation": spaces.Box(-1, 1, (3,), np.float32),
+            "control_error": spaces.Box(-1, 1, (2,), np.float32),
+            "control_error_rate": spaces.Box(-1, 1, (2,), np.float32),
+        }
+    )
+    action_space = spaces.Box(-4.5, 2.5, (1,), np.float32)
+    th.manual_seed(0)
+    masked = QuadQPolicy(obs_space, action_space, ConstantSchedule(1e-3), pid_rate_mask=[1, 0])
+    plain = QuadQPolicy(obs_space, action_space, ConstantSchedule(1e-3))
+    plain.load_state_dict(masked.state_dict())  # the mask is not a saved tensor: same keys as without the option
+    obs = {key: th.randn(8, *space.shape) for key, space in obs_space.spaces.items()}
+    with th.no_grad():
+        heads = masked.q_net.heads(obs)
+        a_max, beta_sen, t_trs = masked.q_net.pid_terms(heads)
+        # eq. 6 with f'(Δs) of channel 2 left out: a_tmp = e1 / T1² + ė1 / T1 + e2 / T2²
+        kept_rate = obs["control_error_rate"] * th.tensor([1.0, 0.0])
+        a_tmp = (obs["control_error"] / t_trs**2 + kept_rate / t_trs).sum(1, keepdim=True)
+        zero, room = masked.q_net.action_zero, th.where(a_tmp >= 0, masked.q_net.range_pos, masked.q_net.range_neg)
+        assert th.allclose(masked.mu(obs), zero + room * a_max * th.tanh(beta_sen * a_tmp), atol=1e-6)  # eq. 7
+        assert not th.allclose(masked.mu(obs), plain.mu(obs))  # the same weights without the mask use that term
+    # μ's own use of the masked rate is gone: only the heads' features still see it (the input of every head).
+    rate = obs["control_error_rate"].clone().requires_grad_(True)
+    (grad,) = th.autograd.grad(pid_action(obs["control_error"], rate, a_max, beta_sen, t_trs, masked.q_net.error_to_action,
+                                          masked.q_net.action_zero, 1.0, 1.0, masked.q_net.rate_mask).sum(), rate)  # fmt: skip
+    assert (grad[:, 1] == 0).all() and (grad[:, 0] != 0).all()
+    # Saved with the model's constructor arguments.
+    assert masked._get_constructor_parameters()["pid_rate_mask"] == [1.0, 0.0]
+    for bad in ([1], [1, 0.5], [[1, 0]]):
+        with pytest.raises(ValueError, match="pid_rate_mask must be a list of 2 values, each 0 or 1"):
+            QuadQPolicy(obs_space, action_space, ConstantSchedule(1e-3), pid_rate_mask=bad)
+    with pytest.raises(ValueError, match="pid_rate_mask is an option of the PID action network"):
+        QuadQPolicy(obs_space, action_space, ConstantSchedule(1e-3), action_net="mlp", pid_rate_mask=[1, 0])
+
+
 def test_net_arch_per_sub_network():
     policy = make_policy(net_arch={"m": [32], "value": [64, 64], "mu": [16, 16]})
     q_net = policy.q_net

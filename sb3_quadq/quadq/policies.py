@@ -61,6 +61,7 @@ def pid_action(
     action_zero: th.Tensor | float = 0.0,
     range_pos: th.Tensor | float = 1.0,
     range_neg: th.Tensor | float = 1.0,
+    rate_mask: th.Tensor | float = 1.0,
 ) -> th.Tensor:
     """
     The PID-shaped action of the paper's action network, in the normalised action box.
@@ -78,9 +79,10 @@ def pid_action(
     :param action_zero: the physical zero action in the normalised box, shape (n_actions,)
     :param range_pos: room in the box above ``action_zero``
     :param range_neg: room in the box below ``action_zero``
+    :param rate_mask: per error channel, 1 keeps the derivative term f'(Δs) / T_trs, 0 drops it, shape (n_errors,)
     :return: the action μ(s), shape (batch, n_actions), inside [-1, 1]
     """
-    a_tmp = (control_error / t_trs**2 + control_error_rate / t_trs) @ error_to_action.T  # eq. 6
+    a_tmp = (control_error / t_trs**2 + rate_mask * control_error_rate / t_trs) @ error_to_action.T  # eq. 6
     room = th.where(a_tmp >= 0, range_pos, range_neg)
     return action_zero + room * a_max * th.tanh(beta_sen * a_tmp)  # eq. 7
 
@@ -183,6 +185,8 @@ class QuadraticQNetwork(BaseModel):
     :param pid_error_to_action: (n_actions, n_errors) map of error channels to action dimensions; ``None``: consecutive
         blocks of n_errors / n_actions channels per action, in order (all channels into a single action; channel i to
         action i when the counts match; the joint driving tasks' two lateral then two longitudinal channels)
+    :param pid_rate_mask: Per error channel, 1 keeps eq. 6's derivative term f'(Δs) / T_trs and 0 drops it (a P term
+        only); ``None``: every channel keeps it (the paper)
     :param mu_preactivation_bound: Bound b on the raw μ outputs (a_max and the MLP's tanh input: |x| ≤ b; β_sen and
         T_trs: x ≥ −b) enforced by the penalty ``mu_bound_penalty``; ``None`` disables it
     :param normalize_images: Whether to normalize images or not, dividing by 255.0
@@ -208,6 +212,7 @@ class QuadraticQNetwork(BaseModel):
         normalize_images: bool = True,
         mu_features_extractor: BaseFeaturesExtractor | None = None,
         twin_value: bool = False,
+        pid_rate_mask: list[float] | None = None,
     ) -> None:
         super().__init__(
             observation_space, action_space, features_extractor=features_extractor, normalize_images=normalize_images
@@ -229,6 +234,8 @@ class QuadraticQNetwork(BaseModel):
             n_errors = int(np.prod(observation_space[CONTROL_ERROR_KEY].shape))
             out_dims.update(a_max=self.action_dim, beta_sen=self.action_dim, t_trs=n_errors)
             self.register_buffer("error_to_action", self._error_to_action_matrix(pid_error_to_action, n_errors))
+            # Not persistent: rebuilt from the constructor argument, so models saved before the option load as they were.
+            self.register_buffer("rate_mask", self._rate_mask(pid_rate_mask, n_errors), persistent=False)
             self._register_action_zero(action_space)
         else:
             out_dims["mu"] = self.action_dim
@@ -279,6 +286,16 @@ class QuadraticQNetwork(BaseModel):
             "dimensions by itself (the default needs a whole number of channels per action): pass "
             "policy_kwargs=dict(pid_error_to_action=...) with an (n_actions, n_errors) matrix"
         )
+
+    @staticmethod
+    def _rate_mask(mask: list[float] | None, n_errors: int) -> th.Tensor:
+        if mask is None:
+            return th.ones(n_errors)
+        result = th.as_tensor(mask, dtype=th.float32)
+        if result.shape != (n_errors,) or not bool(((result == 0) | (result == 1)).all()):
+            raise ValueError(f"pid_rate_mask must be a list of {n_errors} values, each 0 or 1 (one per control-error "
+                             f"channel), got {mask!r}")  # fmt: skip
+        return result
 
     def _register_action_zero(self, action_space: spaces.Box) -> None:
         low, high = action_space.low.flatten(), action_space.high.flatten()
@@ -339,6 +356,7 @@ class QuadraticQNetwork(BaseModel):
             self.action_zero,
             self.range_pos,
             self.range_neg,
+            self.rate_mask,
         )
 
     def l_matrix(self, l_raw: th.Tensor) -> th.Tensor:
@@ -489,6 +507,11 @@ class QuadQPolicy(BasePolicy):
         paper's network. A policy argument, as TD3's and SAC's ``n_critics``: it sets the networks, and the algorithm
         reads the minimum from ``state_value``. ``state_value`` and ``q_value`` are then the minima over the heads
         (``q_net.state_values`` gives each head's V); ``predict`` is μ(s) either way
+    :param pid_rate_mask: Per control-error channel, 1 keeps eq. 6's derivative term f'(Δs) / T_trs, 0 drops it;
+        ``None`` (default): all keep it, the paper's μ. For a channel whose rate holds the ego's own last action (the
+        ramp merge's speed error, whose rate is the slot's acceleration minus the ego's last one), the term feeds that
+        action back with gain ~ a_max β_sen / T_trs per step: above 1, the step-to-step alternation of a period-2
+        oscillation
     """
 
     q_net: QuadraticQNetwork
@@ -514,6 +537,7 @@ class QuadQPolicy(BasePolicy):
         optimizer_kwargs: dict[str, Any] | None = None,
         share_features_extractor: bool = True,
         twin_value: bool = False,
+        pid_rate_mask: list[float] | None = None,
     ) -> None:
         if not isinstance(action_space, spaces.Box):
             raise UnsupportedActionSpaceError(action_space)
@@ -539,6 +563,8 @@ class QuadQPolicy(BasePolicy):
             raise ValueError(f"m_diag_min must be > 0 (M must stay negative definite), got {m_diag_min}")
         if not pid_t_trs_min > 0:
             raise ValueError(f"pid_t_trs_min must be > 0, got {pid_t_trs_min}")
+        if pid_rate_mask is not None and self.action_net != "pid":
+            raise ValueError(f"pid_rate_mask is an option of the PID action network, not of action_net={self.action_net!r}")
         if mu_preactivation_bound is not None and not mu_preactivation_bound > 0:
             raise ValueError(f"mu_preactivation_bound must be > 0 or None, got {mu_preactivation_bound}")
         self.net_arch = net_arch
@@ -557,6 +583,7 @@ class QuadQPolicy(BasePolicy):
             "mu_preactivation_bound": mu_preactivation_bound,
             "normalize_images": normalize_images,
             "twin_value": bool(twin_value),
+            "pid_rate_mask": pid_rate_mask,
         }
         self._build(lr_schedule)
 
@@ -715,6 +742,7 @@ class QuadQPolicy(BasePolicy):
                 features_extractor_kwargs=self.features_extractor_kwargs,
                 share_features_extractor=self.share_features_extractor,
                 twin_value=self.net_args["twin_value"],
+                pid_rate_mask=self.net_args["pid_rate_mask"],
             )
         )
         return data
@@ -750,6 +778,7 @@ class CnnPolicy(QuadQPolicy):
     :param optimizer_kwargs: Additional keyword arguments, excluding the learning rate, to pass to the optimizer
     :param share_features_extractor: Whether the μ heads share the CNN of the M and V heads
     :param twin_value: Two V heads, the TD target bootstrapping from their minimum (see ``QuadQPolicy``)
+    :param pid_rate_mask: Per control-error channel, whether eq. 6's derivative term is kept (see ``QuadQPolicy``)
     """
 
     def __init__(
@@ -772,6 +801,7 @@ class CnnPolicy(QuadQPolicy):
         optimizer_kwargs: dict[str, Any] | None = None,
         share_features_extractor: bool = True,
         twin_value: bool = False,
+        pid_rate_mask: list[float] | None = None,
     ) -> None:
         super().__init__(
             observation_space,
@@ -792,4 +822,5 @@ class CnnPolicy(QuadQPolicy):
             optimizer_kwargs,
             share_features_extractor,
             twin_value,
+            pid_rate_mask,
         )
