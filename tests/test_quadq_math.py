@@ -10,6 +10,7 @@ from gymnasium import spaces
 from stable_baselines3.common.utils import ConstantSchedule
 
 from sb3_quadq.quadq import QuadQPolicy, pid_action
+from sb3_quadq.quadq.buffers import FlatDictObs
 
 
 def make_policy(obs_dim=4, n_actions=1, low=-1.0, high=1.0, **kwargs):
@@ -181,6 +182,40 @@ def test_pid_rate_mask_drops_the_derivative_term_of_the_masked_channels():
             QuadQPolicy(obs_space, action_space, ConstantSchedule(1e-3), pid_rate_mask=bad)
     with pytest.raises(ValueError, match="pid_rate_mask is an option of the PID action network"):
         QuadQPolicy(obs_space, action_space, ConstantSchedule(1e-3), action_net="mlp", pid_rate_mask=[1, 0])
+
+
+def test_excluded_features_are_read_by_no_head():
+    obs_space = spaces.Dict(
+        {
+            "observation": spaces.Box(-1, 1, (3,), np.float32),
+            "control_error": spaces.Box(-1, 1, (2,), np.float32),
+            "control_error_rate": spaces.Box(-1, 1, (2,), np.float32),
+        }
+    )
+    action_space = spaces.Box(-4.5, 2.5, (1,), np.float32)
+    excluded = {"observation": [1], "control_error_rate": [1]}
+    th.manual_seed(0)
+    policy = QuadQPolicy(obs_space, action_space, ConstantSchedule(1e-3), pid_rate_mask=[1, 0], excluded_features=excluded,
+                         twin_value=True)  # fmt: skip
+    assert policy.q_net.features_dim == 7 - 2
+    assert policy._get_constructor_parameters()["excluded_features"] == excluded
+    obs = {key: th.randn(16, *space.shape, requires_grad=True) for key, space in obs_space.spaces.items()}
+    out = policy.q_net(obs, th.rand(16, 1) * 2 - 1)
+    for name in ("mu", "q"):
+        grads = th.autograd.grad(out[name].sum(), list(obs.values()), retain_graph=True)
+        by_key = dict(zip(obs, grads, strict=True))
+        # μ (eq. 6 with the masked rate and heads blind to the entries), M and V: nothing reads the two entries
+        assert (by_key["observation"][:, 1] == 0).all() and (by_key["control_error_rate"][:, 1] == 0).all()
+        assert (by_key["observation"][:, 0] != 0).any() and (by_key["control_error_rate"][:, 0] != 0).any()
+    # The flat replay-buffer batch (FlatDictObs) gives the same features as the dict.
+    flat = FlatDictObs.from_flat(th.cat([obs[key].detach() for key in obs_space.spaces], dim=1),
+                                 {key: space.shape for key, space in obs_space.spaces.items()})  # fmt: skip
+    with th.no_grad():
+        assert th.allclose(policy.mu(flat), policy.mu({key: value.detach() for key, value in obs.items()}))
+    with pytest.raises(ValueError, match="excluded_features: unknown observation key 'speed'"):
+        QuadQPolicy(obs_space, action_space, ConstantSchedule(1e-3), excluded_features={"speed": [0]})
+    with pytest.raises(ValueError, match=r"excluded_features\['observation'\]: flat indices in \[0, 3\)"):
+        QuadQPolicy(obs_space, action_space, ConstantSchedule(1e-3), excluded_features={"observation": [3]})
 
 
 def test_net_arch_per_sub_network():

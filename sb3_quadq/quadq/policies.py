@@ -15,7 +15,7 @@ from stable_baselines3.common.utils import is_vectorized_observation
 from torch import nn
 from torch.nn import functional as F
 
-from sb3_quadq.quadq.buffers import FlatDictObs, flattens_to_one_array
+from sb3_quadq.quadq.buffers import FlatDictObs, column_layout, flattens_to_one_array
 
 CONTROL_ERROR_KEY = "control_error"
 CONTROL_ERROR_RATE_KEY = "control_error_rate"
@@ -187,6 +187,8 @@ class QuadraticQNetwork(BaseModel):
         action i when the counts match; the joint driving tasks' two lateral then two longitudinal channels)
     :param pid_rate_mask: Per error channel, 1 keeps eq. 6's derivative term f'(Δs) / T_trs and 0 drops it (a P term
         only); ``None``: every channel keeps it (the paper)
+    :param excluded_features: Entries of the Dict observation that no head reads, ``{key: [flat indices]}`` (eq. 6
+        still reads the control error and its rate, see ``pid_rate_mask``); ``None``: the heads read everything
     :param mu_preactivation_bound: Bound b on the raw μ outputs (a_max and the MLP's tanh input: |x| ≤ b; β_sen and
         T_trs: x ≥ −b) enforced by the penalty ``mu_bound_penalty``; ``None`` disables it
     :param normalize_images: Whether to normalize images or not, dividing by 255.0
@@ -213,6 +215,7 @@ class QuadraticQNetwork(BaseModel):
         mu_features_extractor: BaseFeaturesExtractor | None = None,
         twin_value: bool = False,
         pid_rate_mask: list[float] | None = None,
+        excluded_features: dict[str, list[int]] | None = None,
     ) -> None:
         super().__init__(
             observation_space, action_space, features_extractor=features_extractor, normalize_images=normalize_images
@@ -224,6 +227,12 @@ class QuadraticQNetwork(BaseModel):
         self.m_structure = m_structure
         self.m_diag_min = m_diag_min
         self.pid_t_trs_min = pid_t_trs_min
+        if excluded_features is None:
+            self.feature_keep: th.Tensor | None = None
+        else:
+            keep = self._kept_feature_columns(excluded_features, features_extractor)
+            self.register_buffer("feature_keep", th.as_tensor(keep, dtype=th.long), persistent=False)
+            features_dim = len(keep)
         self.features_dim = features_dim
         self._build_m_layout()
 
@@ -249,7 +258,7 @@ class QuadraticQNetwork(BaseModel):
         self.groups = list(groups.values())
         self.group_mu_features = [own_features for _, own_features in groups]
         self.head_nets = nn.ModuleList(
-            StackedMLP(features_dim, list(arch), [out_dims[name] for name in names], activation_fn)
+            StackedMLP(self.features_dim, list(arch), [out_dims[name] for name in names], activation_fn)
             for (arch, _), names in groups.items()
         )
 
@@ -287,6 +296,24 @@ class QuadraticQNetwork(BaseModel):
             "policy_kwargs=dict(pid_error_to_action=...) with an (n_actions, n_errors) matrix"
         )
 
+    def _kept_feature_columns(self, excluded: dict[str, list[int]], extractor: BaseFeaturesExtractor) -> list[int]:
+        """Columns of the flattened Dict observation (``CombinedExtractor``'s features) that the heads read."""
+        space = self.observation_space
+        if not (flattens_to_one_array(space) and type(extractor) is CombinedExtractor):
+            raise ValueError("excluded_features needs a Dict observation of float32 Boxes and the default CombinedExtractor "
+                             f"(its features are the flattened keys); got {space} and {type(extractor).__name__}")  # fmt: skip
+        layout = column_layout({key: sub.shape for key, sub in space.spaces.items()})
+        dropped = set()
+        for key, indices in excluded.items():
+            if key not in layout:
+                raise ValueError(f"excluded_features: unknown observation key {key!r}; allowed: {list(layout)}")
+            columns, shape = layout[key]
+            size = math.prod(shape)
+            if not all(isinstance(i, int) and 0 <= i < size for i in indices):
+                raise ValueError(f"excluded_features[{key!r}]: flat indices in [0, {size}), got {indices!r}")
+            dropped.update(columns.start + i for i in indices)
+        return [c for c in range(sum(math.prod(sub.shape) for sub in space.spaces.values())) if c not in dropped]
+
     @staticmethod
     def _rate_mask(mask: list[float] | None, n_errors: int) -> th.Tensor:
         if mask is None:
@@ -308,8 +335,10 @@ class QuadraticQNetwork(BaseModel):
     def extract_features(self, obs: PyTorchObs, features_extractor: BaseFeaturesExtractor) -> th.Tensor:  # type: ignore[override]
         # A FlatDictObs already holds what CombinedExtractor computes: one copy and several ops fewer per batch.
         if isinstance(obs, FlatDictObs) and getattr(features_extractor, "flattens_dict", False):
-            return obs.flat
-        return super().extract_features(obs, features_extractor)
+            features = obs.flat
+        else:
+            features = super().extract_features(obs, features_extractor)
+        return features if self.feature_keep is None else features.index_select(1, self.feature_keep)
 
     def heads(self, obs: PyTorchObs, names: tuple[str, ...] | None = None) -> dict[str, th.Tensor]:
         """
@@ -512,6 +541,9 @@ class QuadQPolicy(BasePolicy):
         ramp merge's speed error, whose rate is the slot's acceleration minus the ego's last one), the term feeds that
         action back with gain ~ a_max β_sen / T_trs per step: above 1, the step-to-step alternation of a period-2
         oscillation
+    :param excluded_features: Entries of the Dict observation that no head (M, V, μ) reads, ``{key: [flat indices]}``,
+        e.g. ``{"observation": [1], "control_error_rate": [1]}``: the merge's copies of the ego's last acceleration.
+        Only with the default ``CombinedExtractor`` on float32 Boxes. ``None`` (default): every entry is read
     """
 
     q_net: QuadraticQNetwork
@@ -538,6 +570,7 @@ class QuadQPolicy(BasePolicy):
         share_features_extractor: bool = True,
         twin_value: bool = False,
         pid_rate_mask: list[float] | None = None,
+        excluded_features: dict[str, list[int]] | None = None,
     ) -> None:
         if not isinstance(action_space, spaces.Box):
             raise UnsupportedActionSpaceError(action_space)
@@ -584,6 +617,7 @@ class QuadQPolicy(BasePolicy):
             "normalize_images": normalize_images,
             "twin_value": bool(twin_value),
             "pid_rate_mask": pid_rate_mask,
+            "excluded_features": excluded_features,
         }
         self._build(lr_schedule)
 
@@ -743,6 +777,7 @@ class QuadQPolicy(BasePolicy):
                 share_features_extractor=self.share_features_extractor,
                 twin_value=self.net_args["twin_value"],
                 pid_rate_mask=self.net_args["pid_rate_mask"],
+                excluded_features=self.net_args["excluded_features"],
             )
         )
         return data
@@ -779,6 +814,7 @@ class CnnPolicy(QuadQPolicy):
     :param share_features_extractor: Whether the μ heads share the CNN of the M and V heads
     :param twin_value: Two V heads, the TD target bootstrapping from their minimum (see ``QuadQPolicy``)
     :param pid_rate_mask: Per control-error channel, whether eq. 6's derivative term is kept (see ``QuadQPolicy``)
+    :param excluded_features: Entries of a Dict observation that no head reads (see ``QuadQPolicy``)
     """
 
     def __init__(
@@ -802,6 +838,7 @@ class CnnPolicy(QuadQPolicy):
         share_features_extractor: bool = True,
         twin_value: bool = False,
         pid_rate_mask: list[float] | None = None,
+        excluded_features: dict[str, list[int]] | None = None,
     ) -> None:
         super().__init__(
             observation_space,
@@ -823,4 +860,5 @@ class CnnPolicy(QuadQPolicy):
             share_features_extractor,
             twin_value,
             pid_rate_mask,
+            excluded_features,
         )
