@@ -225,3 +225,36 @@ def test_checks_can_be_switched_off():
                                            "max_closing_speed": None, "success_min_ttc": 0.0})  # fmt: skip
     reasons = {run(env, "zero", seed)[-1]["termination_reason"] for seed in EVAL_SEEDS[:10]}
     assert not reasons & {"missed_gap", "forced_braking"}
+
+
+def test_the_ego_s_last_acceleration_enters_the_observation_where_self_feedback_py_reads_it(tmp_path, capsys):
+    """docs/results/rate_mask_merge_pilot/self_feedback.py: a_{t-1} is observation[1] x 3 m/s² and the slot's
+    acceleration minus control_error_rate[1]; the script runs on a saved model and sums its paths."""
+    import runpy
+    import sys
+    from pathlib import Path
+
+    from sb3_quadq import QuadQ
+
+    env = gym.make("RampMerge-v1")
+    env.reset(seed=1_000_003)
+    assert env.unwrapped.FEATURES[1][:2] == ("long_acc", 3.0)
+    for acceleration in (1.5, -2.0, 0.5):
+        obs, *_ = env.step(np.array([acceleration], dtype=np.float32))
+        slot_acceleration = env.unwrapped._slot()[2]
+        assert obs["observation"][1] * 3.0 == pytest.approx(acceleration, abs=1e-5)
+        assert slot_acceleration - obs["control_error_rate"][1] == pytest.approx(acceleration, abs=1e-5)
+    path = tmp_path / "model.zip"
+    QuadQ("QuadQPolicy", env, seed=0).save(path)
+    script = Path(__file__).parents[1] / "docs/results/rate_mask_merge_pilot/self_feedback.py"
+    argv = sys.argv
+    sys.argv = [str(script), str(path), "--episodes", "0"]
+    try:
+        runpy.run_path(str(script), run_name="__main__")
+    finally:
+        sys.argv = argv
+    out = capsys.readouterr().out
+    rows = {line[:26].strip(): line[26:].split() for line in out.splitlines() if line[:26].strip() in
+            ("speed-error rate", "long_acc feature", "speed error", "position rate", "speed feature", "sum g")}  # fmt: skip
+    assert len(rows) == 6 and "1 episodes" in out
+    assert all(np.isfinite(float(v)) for values in rows.values() for v in values)
