@@ -28,6 +28,8 @@
 # is needed on one or two seeds of three, not on all; without 3-step returns the RMS jerk is higher on all three
 # seeds (2.83, 17.16, 7.18 against 2.62, 3.55, 4.48 m/s^3). Seeds 3-4 (docs/results/merge_100k): 76, 68 % against
 # 67, 61 % (quadq_tuned.yml) and 48, 37 % (SAC); over five seeds 79 / 61 / 37 %, RMS jerk 3.89 against SAC's 2.32.
+# SAC at gamma 0.99 (compare's sac-gamma-0.99, merge_100k, seeds 0-2): 88, 90, 90 %, 90 % first at 83.3k, 100k, 66.7k,
+# RMS jerk 2.50: ahead of this entry on the merge (P(this > it) 0.40); the lead above was SAC's gamma 0.95.
 #
 # Each entry is the entry of zoo_configs/quadq_tuned.yml for the same env (its settings and budget, measured there),
 # with four options added at values picked as plausible, not tuned:
