@@ -539,8 +539,9 @@ class QuadQPolicy(BasePolicy):
     :param pid_rate_mask: Per control-error channel, 1 keeps eq. 6's derivative term f'(Δs) / T_trs, 0 drops it;
         ``None`` (default): all keep it, the paper's μ. For a channel whose rate holds the ego's own last action (the
         ramp merge's speed error, whose rate is the slot's acceleration minus the ego's last one), the term feeds that
-        action back with gain ~ a_max β_sen / T_trs per step: above 1, the step-to-step alternation of a period-2
-        oscillation
+        action back with gain ~ a_max β_sen / T_trs per step: above 1, a period-2 oscillation. Dropping it alone
+        does not stop that on the merge (the heads learn the feedback from their inputs); with ``excluded_features``
+        it does (docs/results/README.md)
     :param excluded_features: Entries of the Dict observation that no head (M, V, μ) reads, ``{key: [flat indices]}``,
         e.g. ``{"observation": [1], "control_error_rate": [1]}``: the merge's copies of the ego's last acceleration.
         Only with the default ``CombinedExtractor`` on float32 Boxes. ``None`` (default): every entry is read
