@@ -231,7 +231,6 @@ def test_the_ego_s_last_acceleration_enters_the_observation_where_self_feedback_
     """docs/results/rate_mask_merge_pilot/self_feedback.py: a_{t-1} is observation[1] x 3 m/s² and the slot's
     acceleration minus control_error_rate[1]; the script runs on a saved model and sums its paths."""
     import runpy
-    import sys
     from pathlib import Path
 
     from sb3_quadq import QuadQ
@@ -247,12 +246,7 @@ def test_the_ego_s_last_acceleration_enters_the_observation_where_self_feedback_
     path = tmp_path / "model.zip"
     QuadQ("QuadQPolicy", env, seed=0).save(path)
     script = Path(__file__).parents[1] / "docs/results/rate_mask_merge_pilot/self_feedback.py"
-    argv = sys.argv
-    sys.argv = [str(script), str(path), "--episodes", "0"]
-    try:
-        runpy.run_path(str(script), run_name="__main__")
-    finally:
-        sys.argv = argv
+    runpy.run_path(str(script))["main"]([str(path), "--episodes", "0"])
     out = capsys.readouterr().out
     rows = {line[:26].strip(): line[26:].split() for line in out.splitlines() if line[:26].strip() in
             ("speed-error rate", "long_acc feature", "speed error", "position rate", "speed feature", "sum g")}  # fmt: skip

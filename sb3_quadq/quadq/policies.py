@@ -307,12 +307,13 @@ class QuadraticQNetwork(BaseModel):
         for key, indices in excluded.items():
             if key not in layout:
                 raise ValueError(f"excluded_features: unknown observation key {key!r}; allowed: {list(layout)}")
-            columns, shape = layout[key]
-            size = math.prod(shape)
+            columns = layout[key][0]
+            size = columns.stop - columns.start
             if not all(isinstance(i, int) and 0 <= i < size for i in indices):
                 raise ValueError(f"excluded_features[{key!r}]: flat indices in [0, {size}), got {indices!r}")
             dropped.update(columns.start + i for i in indices)
-        return [c for c in range(sum(math.prod(sub.shape) for sub in space.spaces.values())) if c not in dropped]
+        n_columns = max(columns.stop for columns, _ in layout.values())
+        return [c for c in range(n_columns) if c not in dropped]
 
     @staticmethod
     def _rate_mask(mask: list[float] | None, n_errors: int) -> th.Tensor:

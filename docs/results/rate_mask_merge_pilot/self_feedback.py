@@ -18,7 +18,6 @@ import torch as th
 
 import sb3_quadq  # noqa: F401  (registers the envs)
 from sb3_quadq import QuadQ
-from sb3_quadq.quadq.policies import pid_action
 
 PATHS = ("speed-error rate", "long_acc feature", "speed error", "position rate", "speed feature")
 
@@ -32,19 +31,19 @@ def step_paths(q_net, obs: dict[str, np.ndarray], low: float, high: float, dt: f
     # a_{t-1} enters: rate[1] = a_slot - a (-1), observation[1] = a / 3, error[1] -= a dt, rate[0] -= a dt / 10,
     # observation[0] (speed / 30) += a dt / 30
     paths = [-g_rate[0, 1], g_obs[0, 1] / 3, -g_error[0, 1] * dt, -g_rate[0, 0] * dt / 10, g_obs[0, 0] * dt / 30]
-    a_max, beta_sen, t_trs = (x.detach() for x in q_net.pid_terms(heads))
+    # eq. 6's own share: μ with the heads held fixed, differentiated by the rate alone
     rate = t["control_error_rate"].detach().clone().requires_grad_(True)
-    mu = pid_action(t["control_error"].detach(), rate, a_max, beta_sen, t_trs, q_net.error_to_action, q_net.action_zero,
-                    q_net.range_pos, q_net.range_neg, getattr(q_net, "rate_mask", 1.0))  # fmt: skip
+    fixed = {key: value.detach() for key, value in t.items()} | {"control_error_rate": rate}
+    mu = q_net.mu_from_heads(fixed, {name: value.detach() for name, value in heads.items()})
     (g_direct,) = th.autograd.grad(low + (mu[0, 0] + 1) * (high - low) / 2, [rate])
     return action.item(), [float(p) for p in paths], float(-g_direct[0, 1])
 
 
-def main() -> None:
+def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("model", help="a QuadQ model trained on RampMerge-v1 (zip)")
     parser.add_argument("--episodes", type=int, nargs="+", default=list(range(10)))
-    args = parser.parse_args()
+    args = parser.parse_args(argv)
     model = QuadQ.load(args.model, device="cpu")
     env = gym.make("RampMerge-v1")
     dt, low, high = env.unwrapped.dt, float(env.action_space.low[0]), float(env.action_space.high[0])
