@@ -560,6 +560,15 @@ def test_report_settings_come_from_every_runs_record(tmp_path):
     md = (tmp_path / "report.md").read_text()
     assert "Zoo configs: `/c/quadq_fast.yml` (quadq-fast, quadq-fast-no-twin), `/c/sac.yml` (sac)." in md
     assert "Budget: 60000 env steps per run, the same for every algorithm;" in md
+    # The repository's configs by their place in it, whichever checkout ran them: two checkouts are one config line.
+    for name, checkout in (("quadq-fast", "/work/a"), ("quadq-fast-no-twin", "/work/b")):
+        settings = {"n_timesteps": 60000, "n_checkpoints": 1, "checkpoint_episodes": 4,
+                    "conf_files": {"quadq_fast": f"{checkout}/zoo_configs/quadq_fast.yml"}, "hyperparams": []}  # fmt: skip
+        compare.write_run_file(compare.Run(name, "LaneChange-v0", 0).log_folder(tmp_path),
+                               {"status": "done", "command": "x", "settings": settings})  # fmt: skip
+    report.write_report(tmp_path)
+    md = (tmp_path / "report.md").read_text()
+    assert "Zoo configs: `zoo_configs/quadq_fast.yml` (quadq-fast, quadq-fast-no-twin), `/c/sac.yml` (sac)." in md
     # One run with another budget: both budgets, and no claim that they are the same.
     fake_compare_run(tmp_path, "quadq", "LaneChange-v0", 0, [1.0] * 4, [1.0] * 4)
     config_budget = {"status": "done", "command": "x", "settings": {"n_timesteps": None, "conf_files": {}}}
