@@ -116,6 +116,24 @@ def checkpoint_summary(episodes: pd.DataFrame) -> dict[str, float]:
     return summary
 
 
+#: Hyperparameters that the RL Zoo evaluates when they are strings (``ExperimentManager._preprocess_hyperparams``).
+ZOO_EVALUATED = ("policy_kwargs", "replay_buffer_class", "replay_buffer_kwargs")
+
+
+def zoo_value(key: str, value: Any) -> Any:
+    """A hyperparameter as the RL Zoo hands it to the model: a string of :data:`ZOO_EVALUATED` evaluated as its
+    experiment manager does, so that ``"dict(twin_value=True)"`` from a config and ``{"twin_value": True}`` from
+    ``-params`` (which the zoo records evaluated) are the same setting; a string it cannot evaluate stays a string."""
+    if key not in ZOO_EVALUATED or not isinstance(value, str):
+        return value
+    from rl_zoo3 import exp_manager  # the zoo's own namespace (torch.nn as nn, ...); heavy, so only when needed
+
+    try:
+        return eval(value, dict(vars(exp_manager)))  # what the zoo itself runs on this config value
+    except Exception:  # the zoo would fail on it: compared as written
+        return value
+
+
 class RunFolder:
     """A train.py run folder (``LOG_FOLDER/<algo>/<env>_<n>``); every read goes to the files, so a live run's folder
     shows its progress.
@@ -156,8 +174,9 @@ class RunFolder:
         """How ``hyperparams`` differ from those recorded (``KEY recorded -> given``); empty when none were recorded."""
         recorded, unset = self.hyperparams(env_id), "(not set)"
         keys = sorted(set(recorded) | set(hyperparams)) if recorded else []
+        before, now = ({key: zoo_value(key, params.get(key, unset)) for key in keys} for params in (recorded, hyperparams))
         return [f"{key} {recorded.get(key, unset)!r} -> {hyperparams.get(key, unset)!r}"
-                for key in keys if recorded.get(key, unset) != hyperparams.get(key, unset)]  # fmt: skip
+                for key in keys if before[key] != now[key]]  # fmt: skip
 
     @property
     def algo(self) -> str:

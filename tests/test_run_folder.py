@@ -54,3 +54,23 @@ def test_incomplete_results_are_named(tmp_path):
     write_state(run, 2, n_eval_episodes=2)
     write_metrics(run, [1, 2], returns=float("nan"))
     assert run.incomplete() == "checkpoint_metrics.csv has a non-finite test return at checkpoint 1"
+
+
+def test_hyperparams_compared_as_the_zoo_passes_them(tmp_path):
+    """``policy_kwargs`` from a config (a string the zoo evaluates) and from ``-params`` (recorded evaluated) are the
+    same setting when they evaluate alike; another value, or a string the zoo cannot evaluate, still differs."""
+    import yaml
+
+    run = RunFolder(tmp_path / "quadq" / "RampMerge-v1_1")
+    (run.path / "RampMerge-v1").mkdir(parents=True)
+    recorded = {"batch_size": 256, "policy_kwargs": {"twin_value": True, "excluded_features": {"observation": [1]}},
+                "replay_buffer_kwargs": "dict(handle_timeout_termination=True)"}  # fmt: skip
+    (run.path / "RampMerge-v1" / "config.yml").write_text(yaml.dump(recorded))
+    same = {"batch_size": 256, "policy_kwargs": "dict(excluded_features={'observation': [1]}, twin_value=True)",
+            "replay_buffer_kwargs": {"handle_timeout_termination": True}}  # fmt: skip
+    assert run.changed_hyperparams("RampMerge-v1", same) == []
+    other = {**same, "policy_kwargs": "dict(twin_value=True, net_arch=[32, 32])"}
+    written = run.hyperparams("RampMerge-v1")["policy_kwargs"]
+    assert run.changed_hyperparams("RampMerge-v1", other) == [f"policy_kwargs {written!r} -> {other['policy_kwargs']!r}"]
+    assert run.changed_hyperparams("RampMerge-v1", {**same, "policy_kwargs": "dict(twin_value="}) != []
+    assert run.changed_hyperparams("RampMerge-v1", {**same, "batch_size": "256"}) != []  # only the zoo's evaluated keys
