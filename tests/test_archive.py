@@ -166,3 +166,45 @@ def test_a_finished_run_whose_config_content_changed_is_refused(tmp_path):
     (params_dir / "config.yml").write_text(yaml.dump(OrderedDict(sorted(recorded.items()))))
     with pytest.raises(SystemExit, match=r"policy_kwargs \{'twin_value': True\} -> \{'twin_value': False\}"):
         compare.is_finished(run, tmp_path / "out", settings)
+
+
+def test_runs_are_filed_only_under_an_entry_whose_hyperparameters_they_have(tmp_path):
+    """``--as``: a pilot run of quadq-fast with ``--hyperparams n_steps:1`` is quadq-fast-no-nstep's run (its recorded
+    config.yml is what that entry gives), not quadq-fast's; filed, compare reuses it as that entry's, with its origin
+    and the note in run.json."""
+    src, dest = tmp_path / "pilot", tmp_path / "study"
+    fast = str(ROOT / "zoo_configs" / "quadq_fast.yml")
+    pilot = compare.Settings(200, 2, 3, {"quadq_fast": "/elsewhere/zoo_configs/quadq_fast.yml"}, ["n_steps:1"])
+    run = compare.Run("quadq-fast", "RampMerge-v1", 0)
+    recorded = compare.expected_hyperparams(run, compare.Settings(200, 2, 3, {"quadq_fast": fast}, ["n_steps:1"]))
+    params_dir = run.log_folder(src) / "quadq" / "RampMerge-v1_1" / "RampMerge-v1"
+    params_dir.mkdir(parents=True)
+    (params_dir / "config.yml").write_text(yaml.dump(OrderedDict(sorted(recorded.items()))))
+    (params_dir.parent / "checkpoint_metrics.csv").write_text("checkpoint,timesteps\n")
+    record = {"run": str(run), "status": "done", "command": "x", "settings": pilot.as_dict(),
+              "run_dir": "runs/quadq-fast/RampMerge-v1/seed0/quadq/RampMerge-v1_1"}  # fmt: skip
+    compare.write_run_file(run.log_folder(src), record)
+
+    with pytest.raises(SystemExit, match=r"not trained with quadq-fast's hyperparameters .*n_steps 1 -> 3"):
+        archive.file_under(src, dest, "quadq-fast", "a note")
+    with pytest.raises(SystemExit, match="ran with the quadq_fast config, sac uses sac"):
+        archive.file_under(src, dest, "sac", "a note")
+    with pytest.raises(SystemExit, match="not a compare entry"):
+        archive.file_under(src, dest, "quadq-fast-nope", "a note")
+    assert not dest.exists()  # nothing filed by a refusal
+
+    filed = archive.file_under(src, dest, "quadq-fast-no-nstep", "ran as a pilot", only="quadq-fast")
+    new = compare.Run("quadq-fast-no-nstep", "RampMerge-v1", 0)
+    assert filed == [new]
+    moved = compare.read_run_file(new, dest)
+    assert moved["run"] == str(new) and moved["note"] == "ran as a pilot" and moved["settings"]["hyperparams"] == []
+    assert moved["filed_from"] == {"run": str(run), "settings": pilot.as_dict()} and moved["command"] == "x"
+    assert (dest / moved["run_dir"] / "checkpoint_metrics.csv").is_file() and new.run_dir(dest) == dest / moved["run_dir"]
+    assert compare.is_finished(new, dest, compare.Settings(200, 2, 3, {"quadq_fast": fast}, []))  # reused as its run
+    assert compare.read_run_file(run, src) == record  # the source is left as it ran
+    with pytest.raises(SystemExit, match="already holds"):
+        archive.file_under(src, dest, "quadq-fast-no-nstep", "again")
+    with pytest.raises(SystemExit):  # --as needs its reason
+        archive.main([str(src), str(tmp_path / "other"), "--as", "quadq-fast-no-nstep"])
+    archive.main([str(src), str(tmp_path / "other"), "--as", "quadq-fast-no-nstep", "--note", "why"])
+    assert compare.read_run_file(new, tmp_path / "other")["note"] == "why"

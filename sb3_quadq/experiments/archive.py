@@ -19,6 +19,14 @@ are kept: the ones the report and the run's figures draw. Unfinished runs are no
 models. A run that DEST holds already is left as it is when it is the same run (the same ``run.json``) and is an
 error when it is another finished one, so no result is overwritten; an unfinished run in DEST is replaced by SRC's
 finished one.
+
+``archive SRC DEST --as ENTRY [--entry NAME] [--note TEXT]`` files SRC's finished runs (of entry NAME, by default of
+every entry) under another compare entry in DEST: when a config changes, the runs made with its old content move to
+the entry that describes them, and a pilot run with ``--hyperparams`` becomes the entry whose config now gives the
+same hyperparameters. Each run must have been trained with exactly ENTRY's hyperparameters under this checkout's zoo
+configs (what rl_zoo3 recorded in its ``config.yml`` is compared, as ``compare`` does before reusing a run), else
+nothing is filed. Its ``run.json`` then names ENTRY and records where it came from (``filed_from``: the old run name
+and settings) and why (``note``, shown in the report); the command and ``train.log`` stay as they ran.
 """
 
 from __future__ import annotations
@@ -30,8 +38,8 @@ import shutil
 from pathlib import Path
 
 from sb3_quadq.experiments import report
-from sb3_quadq.experiments.compare import still_running
-from sb3_quadq.experiments.matrix import Run, read_run_file
+from sb3_quadq.experiments.compare import Settings, changed_hyperparams, conf_files, still_running
+from sb3_quadq.experiments.matrix import ENTRIES, RUN_FILE, Run, read_run_file
 from sb3_quadq.run_folder import TRACES_FILE
 
 HISTORY = "invocations.jsonl"
@@ -74,8 +82,9 @@ def _needs_copy(run: Run, src: Path, dest: Path) -> bool:
     return True
 
 
-def _copy_run(run: Run, src: Path, dest: Path) -> None:
-    target = run.log_folder(dest)
+def _copy_run(run: Run, src: Path, dest: Path, target: Path | None = None) -> None:
+    target = run.log_folder(dest) if target is None else target
+    target.parent.mkdir(parents=True, exist_ok=True)
     partial = target.with_name(f".{target.name}.partial")  # a copy cut short is never taken for the run
     if partial.exists():
         shutil.rmtree(partial)
@@ -114,12 +123,76 @@ def merge_history(src: Path, dest: Path) -> None:
     tmp.replace(dest)
 
 
+def file_under(src: str | Path, dest: str | Path, entry: str, note: str, only: str | None = None) -> list[Run]:
+    """Copy the finished runs of ``src`` (of entry ``only``, else all) into ``dest`` as runs of ``entry``.
+
+    :param src: a ``compare --out`` folder, or an archive
+    :param dest: the archive or ``compare --out`` folder to file them in
+    :param entry: the compare entry (:data:`~sb3_quadq.experiments.matrix.ENTRIES`) whose hyperparameters they have
+    :param note: why they are filed there, kept in their ``run.json``
+    :param only: the entry of ``src`` whose runs to file
+    :return: the runs as filed in ``dest``
+    """
+    src, dest = Path(src), Path(dest)
+    if entry not in ENTRIES:
+        raise SystemExit(f"archive: error: --as {entry!r}: not a compare entry; allowed: {list(ENTRIES)}")
+    runs = [run for run in report.discover_runs(src) if only is None or run.name == only]
+    runs = [run for run in runs if read_run_file(run, src).get("status") == "done"]
+    if not runs:
+        raise SystemExit(f"archive: error: no finished runs{f' of {only}' if only else ''} in {src / 'runs'}")
+    filed = {run: Run(entry, run.env, run.seed) for run in runs}
+    for run, new in filed.items():  # every run checked before anything is copied
+        _check_filing(run, new, src, dest)
+    for run, new in filed.items():
+        _copy_run(run, src, dest, target=new.log_folder(dest))
+        _rename_record(run, new, src, dest, note)
+    return list(filed.values())
+
+
+def _check_filing(run: Run, new: Run, src: Path, dest: Path) -> None:
+    if new.entry.config_name != run.entry.config_name:
+        raise SystemExit(f"archive: error: {run} ran with the {run.entry.config_name} config, {new.name} uses "
+                         f"{new.entry.config_name}")  # fmt: skip
+    if read_run_file(new, dest):
+        raise SystemExit(f"archive: error: {dest} already holds {new}; delete {new.log_folder(dest)} to replace it")
+    record = read_run_file(run, src)
+    settings = Settings(**{**record["settings"], "hyperparams": []})
+    settings.conf_files = conf_files(argparse.ArgumentParser(), [], [new.entry])  # this checkout's config
+    changed = changed_hyperparams(new, src, settings, run_folder=run.run_folder(src))
+    if changed:
+        raise SystemExit(f"archive: error: {run} was not trained with {new.name}'s hyperparameters "
+                         f"({settings.conf_files[new.entry.config_name]}): {'; '.join(changed)}")  # fmt: skip
+
+
+def _rename_record(run: Run, new: Run, src: Path, dest: Path, note: str) -> None:
+    record = read_run_file(run, src)
+    folder = new.run_folder(dest)
+    settings = {**record["settings"], "hyperparams": []}
+    origin = {"run": str(run), "settings": record["settings"], **({"filed_from": record["filed_from"]}
+                                                                    if "filed_from" in record else {})}  # fmt: skip
+    record.update(run=str(new), settings=settings, filed_from=origin, note=note,
+                  run_dir=str(folder.path.relative_to(dest)) if folder is not None else record.get("run_dir"))  # fmt: skip
+    (new.log_folder(dest) / RUN_FILE).write_text(json.dumps(record, indent=2))
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="python -m sb3_quadq.experiments.archive", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
     parser.add_argument("src", help="a compare --out folder (or an archive)")
     parser.add_argument("dest", help="the archive (or a compare --out folder to restore into)")
+    parser.add_argument("--as", dest="entry", default=None, help=f"file the runs under this entry, among {list(ENTRIES)}")
+    parser.add_argument("--entry", dest="only", default=None, help="with --as: only the runs of this entry of SRC")
+    parser.add_argument("--note", default=None, help="with --as: why they are filed there (required with --as)")
     args = parser.parse_args(argv)
+    if args.entry is not None:
+        if not args.note:
+            parser.error("--as needs --note: say in the runs' record why they are filed under another entry")
+        filed = file_under(args.src, args.dest, args.entry, args.note, only=args.only)
+        merge_history(Path(args.src) / HISTORY, Path(args.dest) / HISTORY)
+        print(f"[archive] {len(filed)} finished runs filed in {args.dest}: {', '.join(map(str, filed))}")
+        return
+    if args.only is not None or args.note is not None:
+        parser.error("--entry and --note go with --as")
     copied, unfinished = archive(args.src, args.dest)
     print(f"[archive] {len(copied)} finished runs copied to {args.dest}: {', '.join(map(str, copied)) or 'none new'}")
     if unfinished:

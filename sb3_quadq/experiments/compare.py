@@ -56,6 +56,7 @@ from rl_zoo3.utils import StoreDict
 
 from sb3_quadq.experiments import processes, report
 from sb3_quadq.experiments.matrix import ENTRIES, RUN_FILE, Entry, Run, code_commit, read_run_file
+from sb3_quadq.run_folder import RunFolder
 from sb3_quadq.zoo import config_dir, default_config_file
 
 __all__ = ["ENTRIES", "RUN_FILE", "Entry", "Run", "Settings", "code_commit", "main", "read_run_file"]
@@ -148,9 +149,10 @@ def expected_hyperparams(run: Run, settings: Settings) -> dict[str, Any]:
     return hyperparams
 
 
-def changed_hyperparams(run: Run, out: Path, settings: Settings) -> list[str]:
-    """How the hyperparameters recorded by a run differ from what ``settings`` give it now (``KEY recorded -> now``)."""
-    run_folder = run.run_folder(out)
+def changed_hyperparams(run: Run, out: Path, settings: Settings, run_folder: RunFolder | None = None) -> list[str]:
+    """How the hyperparameters recorded by a run differ from what ``settings`` give it now (``KEY recorded -> now``);
+    ``run_folder``: the train.py folder to read them from, if not ``run``'s in ``out``."""
+    run_folder = run.run_folder(out) if run_folder is None else run_folder
     return [] if run_folder is None else run_folder.changed_hyperparams(run.env, expected_hyperparams(run, settings))
 
 
