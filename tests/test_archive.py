@@ -147,7 +147,8 @@ def test_a_finished_run_whose_config_content_changed_is_refused(tmp_path):
     settings = compare.Settings(200, 2, 3, {"quadq_fast": str(config)}, ["gamma:0.95"])
     run = compare.Run("quadq-fast-no-twin", "RampMerge-v1", 0)
     recorded = compare.expected_hyperparams(run, settings)
-    assert recorded["gamma"] == 0.95 and recorded["policy_kwargs"] == {"twin_value": False}  # evaluated as -params are
+    blind = eval(compare.config_entry(config, "RampMerge-v1")["policy_kwargs"])  # the merge entry's other kwargs
+    assert recorded["gamma"] == 0.95 and recorded["policy_kwargs"] == {**blind, "twin_value": False}  # evaluated, as -params
     assert recorded["n_steps"] == yaml.safe_load(config.read_text())["RampMerge-v1"]["n_steps"]
     params_dir = run.log_folder(tmp_path / "out") / "quadq" / "RampMerge-v1_1" / "RampMerge-v1"
     params_dir.mkdir(parents=True)
@@ -162,9 +163,9 @@ def test_a_finished_run_whose_config_content_changed_is_refused(tmp_path):
         compare.is_finished(run, tmp_path / "out", settings)
     shutil.copyfile(ROOT / "zoo_configs" / "quadq_fast.yml", config)
     assert compare.is_finished(run, tmp_path / "out", settings)
-    recorded["policy_kwargs"] = {"twin_value": True}  # a run of quadq-fast filed under its ablation
+    recorded["policy_kwargs"] = blind  # a run of quadq-fast filed under its ablation
     (params_dir / "config.yml").write_text(yaml.dump(OrderedDict(sorted(recorded.items()))))
-    with pytest.raises(SystemExit, match=r"policy_kwargs \{'twin_value': True\} -> \{'twin_value': False\}"):
+    with pytest.raises(SystemExit, match=r"policy_kwargs \{[^>]*'twin_value': True\} -> \{'twin_value': False"):
         compare.is_finished(run, tmp_path / "out", settings)
 
 

@@ -86,11 +86,13 @@ FAST_CONFIG = ROOT / "zoo_configs" / "quadq_fast.yml"
     [
         ("quadq-fast", []),
         ("quadq-fast-no-nstep", ["n_steps:1"]),
-        ("quadq-fast-no-twin", ["policy_kwargs:dict(dict(twin_value=True), twin_value=False)"]),
+        ("quadq-fast-no-twin", None),  # the config's policy_kwargs, twin_value replaced: per env, below
         ("quadq-fast-1-gradient-step", ["gradient_steps:1"]),
         ("quadq-fast-constant-noise", ["exploration_noise_final_std:None"]),
         ("quadq-fast-noise-decay", ["exploration_noise_final_std:0.02"]),
         ("quadq-fast-smooth", ["mu_smoothness_coef:0.3"]),
+        ("quadq-fast-sighted", ["policy_kwargs:'dict(twin_value=True)'"]),
+        ("quadq-fast-batch-256", ["batch_size:256"]),
     ],
 )
 @pytest.mark.parametrize("env", ["RampMerge-v1", "LaneChange-v0"])
@@ -100,6 +102,8 @@ def test_commands_of_the_fast_entry_and_its_ablations(tmp_path, name, params, en
     assert args.conf_files == {"quadq": str(ROOT / "zoo_configs" / "quadq.yml"), "quadq_fast": str(FAST_CONFIG)}
     settings = compare.Settings(None, 2, 3, args.conf_files, [])
     command = compare.train_command(compare.Run(name, env, 1), tmp_path, settings)
+    if params is None:
+        params = [f"policy_kwargs:dict({compare.config_entry(FAST_CONFIG, env)['policy_kwargs']}, twin_value=False)"]
     assert command[command.index("--algo") + 1] == "quadq"
     assert command[command.index("--conf-file") + 1] == str(FAST_CONFIG)
     if params:
@@ -110,10 +114,14 @@ def test_commands_of_the_fast_entry_and_its_ablations(tmp_path, name, params, en
     assert config["n_steps"] > 1 and config["gradient_steps"] > 1
     decays = {"RampMerge-v1": True, "LaneChange-v0": False}[env]  # the noise schedule is per task
     assert (config.get("exploration_noise_final_std") is not None) == decays and config["exploration_fraction"] == 0.5
-    assert eval(config["policy_kwargs"]) == {"twin_value": True}
+    blind = {"pid_rate_mask": [1, 0], "excluded_features": {"observation": [1], "control_error_rate": [1]}}
+    assert eval(config["policy_kwargs"]) == {"twin_value": True, **(blind if env == "RampMerge-v1" else {})}
+    assert config["batch_size"] == 64
     for item in params:  # what train.py -params does with each (rl_zoo3's StoreDict evaluates the value)
         key, value = item.split(":", 1)
-        expected = {"n_steps": 1, "gradient_steps": 1, "policy_kwargs": {"twin_value": False}, "mu_smoothness_coef": 0.3,
+        expected = {"n_steps": 1, "gradient_steps": 1, "mu_smoothness_coef": 0.3, "batch_size": 256,
+                    "policy_kwargs": "dict(twin_value=True)" if name.endswith("sighted") else
+                    {"twin_value": False, **(blind if env == "RampMerge-v1" else {})},
                     "exploration_noise_final_std": 0.02 if name.endswith("decay") else None}  # fmt: skip
         assert eval(value) == expected[key]
     assert "mu_smoothness_coef" not in config  # the comfort option is added by quadq-fast-smooth, off in the config
@@ -581,7 +589,22 @@ def test_report_settings_come_from_every_runs_record(tmp_path):
     longer = {"status": "done", "command": "x", "settings": {"n_timesteps": 100000, "conf_files": {}}}
     compare.write_run_file(compare.Run("ddpg", "LaneChange-v0", 0).log_folder(tmp_path), longer)
     report.write_report(tmp_path)
-    assert "Budget: 60000 / 100000 / each zoo config's n_timesteps env steps" in (tmp_path / "report.md").read_text()
+    md = (tmp_path / "report.md").read_text()
+    assert "Budget: 60000 / 100000 / each zoo config's n_timesteps env steps" in md
+    assert "Overrides" not in md  # no run had --hyperparams
+    # --hyperparams from the runs' records: one run with them is not every run.
+    longer["settings"]["hyperparams"] = ["gamma:0.9"]
+    compare.write_run_file(compare.Run("ddpg", "LaneChange-v0", 0).log_folder(tmp_path), longer)
+    report.write_report(tmp_path)
+    md = (tmp_path / "report.md").read_text()
+    assert "Overrides (`-params`) differ between the runs: each run's are in its command" in md
+    assert "Overrides for every run" not in md
+    for name in ("quadq-fast", "quadq-fast-no-twin", "sac", "quadq"):
+        record = compare.read_run_file(compare.Run(name, "LaneChange-v0", 0), tmp_path)
+        record["settings"]["hyperparams"] = ["gamma:0.9"]
+        compare.write_run_file(compare.Run(name, "LaneChange-v0", 0).log_folder(tmp_path), record)
+    report.write_report(tmp_path)
+    assert "Overrides for every run (`-params`): `gamma:0.9`." in (tmp_path / "report.md").read_text()
 
 
 @pytest.mark.parametrize(

@@ -30,15 +30,26 @@
 # 67, 61 % (quadq_tuned.yml) and 48, 37 % (SAC); over five seeds 79 / 61 / 37 %, RMS jerk 3.89 against SAC's 2.32.
 # SAC at gamma 0.99 (compare's sac-gamma-0.99, merge_100k, seeds 0-2): 88, 90, 90 %, 90 % first at 83.3k, 100k, 66.7k,
 # RMS jerk 2.50: ahead of this entry on the merge (P(this > it) 0.40); the lead above was SAC's gamma 0.95.
+# The figures so far are of this entry with heads that read the ego's last acceleration (compare's quadq-fast-sighted,
+# its policy_kwargs dict(twin_value=True)). Its jerk is a learned step-to-step alternation (docs/results/README.md,
+# "Where the merge's alternation comes from"); with the heads blind to a_{t-1} (the fifth option below; merge_100k,
+# seeds 0-4): last checkpoint 62, 81, 81, 73, 88 % (77 % against 79 %), RMS jerk 1.78, 2.46, 4.28, 2.23, 1.62 (2.47
+# against 3.89 m/s^3; SAC gamma 0.99: 2.50), reversals of the acceleration ~0.10 of steps against 0.22-0.35.
+# Batch 256 (quadq-fast-batch-256) did not help the blind heads (seeds 4, 1: 76, 80 % against 88, 81 %) at 1.4x
+# the training time; with the sighted heads it raised success (seeds 3, 4: 93, 81 % against 76, 68 %) by a
+# full-amplitude alternation (RMS jerk 28.2, 8.0; docs/results/batch256_merge_pilot).
 #
 # Each entry is the entry of zoo_configs/quadq_tuned.yml for the same env (its settings and budget, measured there),
-# with four options added at values picked as plausible, not tuned:
+# with four options added at values picked as plausible, not tuned (and a fifth on the merge, from the analysis above):
 # - n_steps: 3           3-step returns (0.3 s at 10 Hz), cut at episode ends and timeouts;
 # - gradient_steps: 2    two updates per env step (pretrain_steps counts gradient steps: 1000 of them now end 500
 #                        env steps after learning_starts);
 # - policy_kwargs twin_value=True    two V heads, the TD target bootstrapping from their minimum;
 # - exploration_noise_final_std: 0.02 with exploration_fraction: 0.5 (RampMerge-v1 only)    the noise std decays
-#                        linearly from the tuned 0.1 to 0.02 over the first half of the run, then stays there.
+#                        linearly from the tuned 0.1 to 0.02 over the first half of the run, then stays there;
+# - RampMerge-v1 only: policy_kwargs pid_rate_mask=[1, 0] and excluded_features={'observation': [1],
+#                        'control_error_rate': [1]}    no head reads the ego's last acceleration (long_acc, and the
+#                        speed-error rate, the slot's acceleration minus a_{t-1}), nor does eq. 6's D term on it.
 LaneChange-v0:
   n_timesteps: 160000
   policy: 'QuadQPolicy'
@@ -71,6 +82,6 @@ RampMerge-v1:
   exploration_noise_std: 0.1
   n_steps: 3
   gradient_steps: 2
-  policy_kwargs: "dict(twin_value=True)"
+  policy_kwargs: "dict(twin_value=True, pid_rate_mask=[1, 0], excluded_features={'observation': [1], 'control_error_rate': [1]})"
   exploration_noise_final_std: 0.02
   exploration_fraction: 0.5

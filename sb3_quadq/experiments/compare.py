@@ -16,7 +16,9 @@ Ablations of QuadQ are entries of ``--algos``: ``quadq-mlp`` (the plain MLP acti
 sample-efficiency options on (``zoo_configs/quadq_fast.yml``), and each of ``quadq-fast-no-nstep``,
 ``quadq-fast-no-twin`` and ``quadq-fast-1-gradient-step`` turns one of them off, and ``quadq-fast-constant-noise``
 (on the merge) or ``quadq-fast-noise-decay`` (on the lane change) swaps the task's noise schedule for the other's;
-``quadq-fast-smooth`` adds the comfort option ``mu_smoothness_coef`` (λ_T 0.3) to them.
+``quadq-fast-smooth`` adds the comfort option ``mu_smoothness_coef`` (λ_T 0.3) to them; ``quadq-fast-sighted`` gives
+the merge's heads back the ego's last acceleration (its fifth option off) and ``quadq-fast-batch-256`` is a lever
+tried and not adopted (batch 256).
 ``ddpg-gamma-0.99``, ``td3-gamma-0.99`` and ``sac-gamma-0.99`` are the baselines' committed configs at QuadQ's
 discount, γ = 0.99 (their lane-change and ramp-merge configs have 0.95; the joint tasks' already 0.99).
 
@@ -134,7 +136,8 @@ def is_finished(run: Run, out: Path, settings: Settings) -> bool:
         raise SystemExit(
             f"compare: error: {run} in {out} was trained with other hyperparameters than "
             f"{settings.conf_files[run.entry.config_name]} and its entry give now ({'; '.join(changed)}); "
-            "use another --out, or move that run folder to an entry that describes it"
+            "use another --out, or file that run under an entry that describes it (python -m "
+            "sb3_quadq.experiments.archive SRC DEST --as ENTRY --note WHY)"
         )
     return True
 

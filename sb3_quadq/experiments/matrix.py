@@ -67,6 +67,13 @@ ENTRIES = {
     "quadq-fast-noise-decay": Entry(
         "quadq", "QuadQ-fast, noise decay", overrides={"exploration_noise_final_std": 0.02}, conf_file=FAST
     ),
+    # The merge's fifth option off: the config's policy_kwargs as they were before it (heads that read a_{t-1}); on the
+    # lane change, whose entry has only twin_value, quadq-fast itself.
+    "quadq-fast-sighted": Entry(
+        "quadq", "QuadQ-fast, heads read a_{t−1}", overrides={"policy_kwargs": "dict(twin_value=True)"}, conf_file=FAST
+    ),
+    # A lever tried and not adopted: SAC's batch size (docs/results/README.md, merge_100k).
+    "quadq-fast-batch-256": Entry("quadq", "QuadQ-fast, batch 256", overrides={"batch_size": 256}, conf_file=FAST),
     # A comfort option added to quadq-fast, not one of its levers: λ_T 0.3 from a one-seed pilot on RampMerge-v1
     # (README, "Sample-efficiency options"; 1 and more cost success there).
     "quadq-fast-smooth": Entry(

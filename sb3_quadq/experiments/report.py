@@ -126,9 +126,10 @@ def run_settings(run: Run, record: dict[str, Any]) -> dict[str, Any]:
     recorded without their settings."""
     settings = record.get("settings")
     if settings is None:
-        return {"conf_file": None, "budget": None}
+        return {"conf_file": None, "budget": None, "overrides": None}
     return {"conf_file": settings.get("conf_files", {}).get(ENTRIES[run.name].config_name),
-            "budget": settings.get("n_timesteps") or "config"}  # fmt: skip
+            "budget": settings.get("n_timesteps") or "config",
+            "overrides": json.dumps(settings.get("hyperparams") or [])}  # fmt: skip
 
 
 def reward_weights(folder: RunFolder, env: str) -> str:
@@ -604,9 +605,21 @@ def settings_lines(info: dict[str, Any], runs: pd.DataFrame) -> list[str]:
         weights = runs.groupby(["algo", "env"], sort=False)["reward_weights"].first()
         lines += [f"Reward weights of {ENTRIES[algo].label} on {env}: `{value}` (entries not listed: the env's, Table 1's)."
                   for (algo, env), value in weights.items() if value != "default"]  # fmt: skip
-    if settings.get("hyperparams"):
-        lines.append("Overrides for every run (`-params`): " + ", ".join(f"`{h}`" for h in settings["hyperparams"]) + ".")
+    lines += overrides_lines(settings, started)
     return lines
+
+
+def overrides_lines(settings: dict[str, Any], started: pd.DataFrame) -> list[str]:
+    """compare's ``--hyperparams``: from the runs' own records (a folder filled by several invocations may hold runs
+    made with and without them); without such records, the last invocation's."""
+    recorded = set(started["overrides"].dropna()) if len(started) and "overrides" in started else set()
+    if not recorded:
+        recorded = {json.dumps(settings.get("hyperparams") or [])}
+    if recorded == {"[]"}:
+        return []
+    if len(recorded) == 1:
+        return ["Overrides for every run (`-params`): " + ", ".join(f"`{h}`" for h in json.loads(recorded.pop())) + "."]
+    return ["Overrides (`-params`) differ between the runs: each run's are in its command (runs table)."]
 
 
 def started_runs(runs: pd.DataFrame) -> pd.DataFrame:

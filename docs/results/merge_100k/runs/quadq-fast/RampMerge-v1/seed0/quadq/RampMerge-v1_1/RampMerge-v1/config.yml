@@ -24,7 +24,15 @@
   - - policy
     - QuadQPolicy
   - - policy_kwargs
-    - dict(twin_value=True)
+    - excluded_features:
+        control_error_rate:
+        - 1
+        observation:
+        - 1
+      pid_rate_mask:
+      - 1
+      - 0
+      twin_value: true
   - - pretrain_steps
     - 1000
   - - target_update_interval

@@ -18,9 +18,18 @@
   - - gym_packages
     - []
   - - hyperparams
-    - null
+    - policy_kwargs:
+        excluded_features:
+          control_error_rate:
+          - 1
+          observation:
+          - 1
+        pid_rate_mask:
+        - 1
+        - 0
+        twin_value: true
   - - log_folder
-    - /work/runs/merge/runs/quadq-fast/RampMerge-v1/seed4
+    - /work/runs/merge_blind/runs/quadq-fast/RampMerge-v1/seed4
   - - log_interval
     - -1
   - - max_total_trials
