@@ -35,9 +35,10 @@
 # "Where the merge's alternation comes from"); with the heads blind to a_{t-1} (the fifth option below; merge_100k,
 # seeds 0-4): last checkpoint 62, 81, 81, 73, 88 % (77 % against 79 %), RMS jerk 1.78, 2.46, 4.28, 2.23, 1.62 (2.47
 # against 3.89 m/s^3; SAC gamma 0.99: 2.50), reversals of the acceleration ~0.10 of steps against 0.22-0.35.
-# Batch 256 (quadq-fast-batch-256) did not help the blind heads (seeds 4, 1: 76, 80 % against 88, 81 %) at 1.4x
-# the training time; with the sighted heads it raised success (seeds 3, 4: 93, 81 % against 76, 68 %) by a
-# full-amplitude alternation (RMS jerk 28.2, 8.0; docs/results/batch256_merge_pilot).
+# Batch 256 (quadq-fast-batch-256, merge_100k, seeds 1-4) did not help the blind heads: 80, 76, 77, 76 % against
+# 81, 81, 73, 88 %, RMS jerk 2.20 against 2.65 on those seeds, 75 against 118 training steps/s (more load beside
+# them); with the sighted heads it raised success (seeds 3, 4: 93, 81 % against 76, 68 %) by a full-amplitude
+# alternation (RMS jerk 28.2, 8.0; docs/results/batch256_merge_pilot).
 #
 # Each entry is the entry of zoo_configs/quadq_tuned.yml for the same env (its settings and budget, measured there),
 # with four options added at values picked as plausible, not tuned (and a fifth on the merge, from the analysis above):
