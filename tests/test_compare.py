@@ -114,14 +114,15 @@ def test_commands_of_the_fast_entry_and_its_ablations(tmp_path, name, params, en
     assert config["n_steps"] > 1 and config["gradient_steps"] > 1
     decays = {"RampMerge-v1": True, "LaneChange-v0": False}[env]  # the noise schedule is per task
     assert (config.get("exploration_noise_final_std") is not None) == decays and config["exploration_fraction"] == 0.5
-    blind = {"pid_rate_mask": [1, 0], "excluded_features": {"observation": [1], "control_error_rate": [1]}}
-    assert eval(config["policy_kwargs"]) == {"twin_value": True, **(blind if env == "RampMerge-v1" else {})}
+    blind = {"RampMerge-v1": {"pid_rate_mask": [1, 0], "excluded_features": {"observation": [1], "control_error_rate": [1]}},
+             "LaneChange-v0": {"excluded_features": {"observation": [5]}}}[env]  # no head reads the last action
+    assert eval(config["policy_kwargs"]) == {"twin_value": True, **blind}
     assert config["batch_size"] == 64
     for item in params:  # what train.py -params does with each (rl_zoo3's StoreDict evaluates the value)
         key, value = item.split(":", 1)
         expected = {"n_steps": 1, "gradient_steps": 1, "mu_smoothness_coef": 0.3, "batch_size": 256,
                     "policy_kwargs": "dict(twin_value=True)" if name.endswith("sighted") else
-                    {"twin_value": False, **(blind if env == "RampMerge-v1" else {})},
+                    {"twin_value": False, **blind},
                     "exploration_noise_final_std": 0.02 if name.endswith("decay") else None}  # fmt: skip
         assert eval(value) == expected[key]
     assert "mu_smoothness_coef" not in config  # the comfort option is added by quadq-fast-smooth, off in the config

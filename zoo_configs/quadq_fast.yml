@@ -19,6 +19,10 @@
 # 40k and 94, 86, 95, 98, 95 %; quadq_tuned.yml (quadq-tuned, none of the options) 15k, 40k, 55k, never, 40k and 99,
 # 100, 99, 86, 100 %, with a lower RMS jerk (0.99 against 1.58 m/s^3; SAC 1.57).
 # The merge keeps the decay: there constant noise was worse on 2 of 3 seeds.
+# Those lane figures are with heads that read the last yaw acceleration (quadq-fast-sighted); blind to it (the fifth
+# option below; docs/results/lane_change_60k, seeds 0-4): first >= 90 % at 20k, 20k, 15k, 15k, 30k (median 20k
+# against 15k), last checkpoint 99, 100, 100, 100, 98 %, RMS jerk 1.61, 1.10, 1.71, 1.51, 1.33 (1.45 against 1.58
+# m/s^3; SAC gamma 0.99 1.57).
 # RampMerge-v1 (docs/results/sample_efficiency_merge: 100k steps, 12 x 100 checkpoints, seeds 0-2): last checkpoint
 # 87, 84, 80 % (first >= 90 %: 66.7k, never, never), against 40, 59, 80 % for quadq_tuned.yml and 37, 32, 31 % for
 # SAC (zoo_configs/sac.yml, never above 49 %) at the same budget (TD3 / DDPG: 25 / 27 %); no collisions.
@@ -41,16 +45,18 @@
 # alternation (RMS jerk 28.2, 8.0; docs/results/batch256_merge_pilot).
 #
 # Each entry is the entry of zoo_configs/quadq_tuned.yml for the same env (its settings and budget, measured there),
-# with four options added at values picked as plausible, not tuned (and a fifth on the merge, from the analysis above):
+# with four options added at values picked as plausible, not tuned, and a fifth from the analysis above:
 # - n_steps: 3           3-step returns (0.3 s at 10 Hz), cut at episode ends and timeouts;
 # - gradient_steps: 2    two updates per env step (pretrain_steps counts gradient steps: 1000 of them now end 500
 #                        env steps after learning_starts);
 # - policy_kwargs twin_value=True    two V heads, the TD target bootstrapping from their minimum;
 # - exploration_noise_final_std: 0.02 with exploration_fraction: 0.5 (RampMerge-v1 only)    the noise std decays
 #                        linearly from the tuned 0.1 to 0.02 over the first half of the run, then stays there;
-# - RampMerge-v1 only: policy_kwargs pid_rate_mask=[1, 0] and excluded_features={'observation': [1],
+# - RampMerge-v1: policy_kwargs pid_rate_mask=[1, 0] and excluded_features={'observation': [1],
 #                        'control_error_rate': [1]}    no head reads the ego's last acceleration (long_acc, and the
-#                        speed-error rate, the slot's acceleration minus a_{t-1}), nor does eq. 6's D term on it.
+#                        speed-error rate, the slot's acceleration minus a_{t-1}), nor does eq. 6's D term on it;
+#   LaneChange-v0: excluded_features={'observation': [5]}    no head reads the last yaw acceleration (its control-error
+#                        rates are the lateral speed and its error, which the action does not hold).
 LaneChange-v0:
   n_timesteps: 160000
   policy: 'QuadQPolicy'
@@ -65,7 +71,7 @@ LaneChange-v0:
   exploration_noise_std: 0.1
   n_steps: 3
   gradient_steps: 2
-  policy_kwargs: "dict(twin_value=True)"
+  policy_kwargs: "dict(twin_value=True, excluded_features={'observation': [5]})"
   # Constant noise: no exploration_noise_final_std (the fraction is quadq-fast-noise-decay's, the merge's schedule).
   exploration_fraction: 0.5
 

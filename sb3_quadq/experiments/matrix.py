@@ -67,8 +67,7 @@ ENTRIES = {
     "quadq-fast-noise-decay": Entry(
         "quadq", "QuadQ-fast, noise decay", overrides={"exploration_noise_final_std": 0.02}, conf_file=FAST
     ),
-    # The merge's fifth option off: the config's policy_kwargs as they were before it (heads that read a_{t-1}); on the
-    # lane change, whose entry has only twin_value, quadq-fast itself.
+    # The fifth option off: the config's policy_kwargs as they were before it (heads that read a_{t-1}).
     "quadq-fast-sighted": Entry(
         "quadq", "QuadQ-fast, heads read a_{t−1}", overrides={"policy_kwargs": "dict(twin_value=True)"}, conf_file=FAST
     ),

@@ -18,9 +18,13 @@
   - - gym_packages
     - []
   - - hyperparams
-    - null
+    - policy_kwargs:
+        excluded_features:
+          observation:
+          - 5
+        twin_value: true
   - - log_folder
-    - /work/runs/lane/runs/quadq-fast/LaneChange-v0/seed1
+    - /work/runs/lane_blind/runs/quadq-fast/LaneChange-v0/seed1
   - - log_interval
     - -1
   - - max_total_trials

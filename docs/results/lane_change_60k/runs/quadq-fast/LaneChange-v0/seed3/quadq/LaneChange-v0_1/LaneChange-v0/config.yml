@@ -22,7 +22,10 @@
   - - policy
     - QuadQPolicy
   - - policy_kwargs
-    - dict(twin_value=True)
+    - excluded_features:
+        observation:
+        - 5
+      twin_value: true
   - - pretrain_steps
     - 1000
   - - target_update_interval
