@@ -209,3 +209,6 @@ def test_runs_are_filed_only_under_an_entry_whose_hyperparameters_they_have(tmp_
         archive.main([str(src), str(tmp_path / "other"), "--as", "quadq-fast-no-nstep"])
     archive.main([str(src), str(tmp_path / "other"), "--as", "quadq-fast-no-nstep", "--note", "why"])
     assert compare.read_run_file(new, tmp_path / "other")["note"] == "why"
+    shutil.copytree(run.log_folder(src), compare.Run("quadq-fast-no-twin", "RampMerge-v1", 0).log_folder(src))
+    with pytest.raises(SystemExit, match="several entries on the same env and seed; name the one to file with --entry"):
+        archive.file_under(src, tmp_path / "third", "quadq-fast-no-nstep", "two runs, one target")

@@ -141,6 +141,9 @@ def file_under(src: str | Path, dest: str | Path, entry: str, note: str, only: s
     if not runs:
         raise SystemExit(f"archive: error: no finished runs{f' of {only}' if only else ''} in {src / 'runs'}")
     filed = {run: Run(entry, run.env, run.seed) for run in runs}
+    if len(set(filed.values())) < len(filed):
+        raise SystemExit(f"archive: error: {src} has runs of several entries on the same env and seed; name the one "
+                         "to file with --entry")  # fmt: skip
     for run, new in filed.items():  # every run checked before anything is copied
         _check_filing(run, new, src, dest)
     for run, new in filed.items():
@@ -156,6 +159,8 @@ def _check_filing(run: Run, new: Run, src: Path, dest: Path) -> None:
     if read_run_file(new, dest):
         raise SystemExit(f"archive: error: {dest} already holds {new}; delete {new.log_folder(dest)} to replace it")
     record = read_run_file(run, src)
+    if not isinstance(record.get("settings"), dict):
+        raise SystemExit(f"archive: error: {run} in {src} was recorded without its settings; it cannot be checked")
     settings = Settings(**{**record["settings"], "hyperparams": []})
     settings.conf_files = conf_files(argparse.ArgumentParser(), [], [new.entry])  # this checkout's config
     changed = changed_hyperparams(new, src, settings, run_folder=run.run_folder(src))
