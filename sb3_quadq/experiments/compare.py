@@ -57,7 +57,7 @@ import yaml
 from rl_zoo3.utils import StoreDict
 
 from sb3_quadq.experiments import processes, report
-from sb3_quadq.experiments.matrix import ENTRIES, RUN_FILE, Entry, Run, code_commit, read_run_file
+from sb3_quadq.experiments.matrix import ENTRIES, RUN_FILE, Entry, Run, code_commit, read_run_file, repository_config_path
 from sb3_quadq.run_folder import RunFolder
 from sb3_quadq.zoo import config_dir, default_config_file
 
@@ -166,11 +166,7 @@ def settings_of(run: Run, settings: dict[str, Any] | None) -> dict[str, Any] | N
     if not settings or not isinstance(settings.get("conf_files"), dict):
         return settings
     path = settings["conf_files"].get(run.entry.config_name)
-    if path is not None:
-        parts = Path(path).parts
-        folders = [i for i, part in enumerate(parts) if part == "zoo_configs"]
-        path = "/".join(parts[folders[-1] :]) if folders else path
-    return {**settings, "conf_files": path}
+    return {**settings, "conf_files": None if path is None else repository_config_path(path)}
 
 
 def execute(run: Run, out: Path, settings: Settings) -> dict[str, Any]:

@@ -94,6 +94,14 @@ ENTRIES = {
 }
 
 
+def repository_config_path(path: str) -> str:
+    """A config in a ``zoo_configs`` folder named from that folder on (``zoo_configs/quadq_fast.yml``), whichever
+    checkout holds it; any other config by its path as given."""
+    parts = Path(path).parts
+    folders = [i for i, part in enumerate(parts) if part == "zoo_configs"]
+    return "/".join(parts[folders[-1] :]) if folders else path
+
+
 @dataclass(frozen=True)
 class Run:
     """One cell of the matrix."""

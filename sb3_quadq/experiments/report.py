@@ -39,7 +39,7 @@ import pandas as pd
 
 from sb3_quadq import plots
 from sb3_quadq.envs import ENV_IDS, default_reward_weights
-from sb3_quadq.experiments.matrix import ENTRIES, RUN_FILE, Run, code_commit, read_run_file
+from sb3_quadq.experiments.matrix import ENTRIES, RUN_FILE, Run, code_commit, read_run_file, repository_config_path
 from sb3_quadq.experiments.results import markdown
 from sb3_quadq.run_folder import SUMMARY_COLUMNS, RunFolder, checkpoint_summary
 
@@ -631,18 +631,12 @@ def conf_files_used(settings: dict[str, Any], started: pd.DataFrame) -> dict[str
     """Each zoo config of the started runs (from their ``run.json``: a folder filled by several invocations has the
     configs of all of them) with the entries that ran it; without such runs, the last invocation's."""
     if started.empty:
-        return {shown_config_path(path): [name] for name, path in settings.get("conf_files", {}).items()}
+        return {repository_config_path(path): [name] for name, path in settings.get("conf_files", {}).items()}
     used: dict[str, list[str]] = {}
     for algo, path in started[started["conf_file"].notna()][["algo", "conf_file"]].drop_duplicates().itertuples(index=False):
-        names = used.setdefault(shown_config_path(path), [])
+        names = used.setdefault(repository_config_path(path), [])
         names += [algo] if algo not in names else []
     return used
-
-
-def shown_config_path(path: str) -> str:
-    """A config of the repository's ``zoo_configs/`` as ``zoo_configs/NAME`` (the checkout that ran it is no reader's
-    concern, the runs' commits are listed), any other config by its full path."""
-    return f"zoo_configs/{Path(path).name}" if Path(path).parent.name == "zoo_configs" else path
 
 
 def excluded_lines(runs: pd.DataFrame) -> list[str]:
