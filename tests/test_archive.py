@@ -186,7 +186,8 @@ def test_runs_are_filed_only_under_an_entry_whose_hyperparameters_they_have(tmp_
               "run_dir": "runs/quadq-fast/RampMerge-v1/seed0/quadq/RampMerge-v1_1"}  # fmt: skip
     compare.write_run_file(run.log_folder(src), record)
 
-    with pytest.raises(SystemExit, match=r"not trained with quadq-fast's hyperparameters .*n_steps 1 -> 3"):
+    n_steps = compare.config_entry(Path(fast), "RampMerge-v1")["n_steps"]
+    with pytest.raises(SystemExit, match=rf"not trained with quadq-fast's hyperparameters .*n_steps 1 -> {n_steps}"):
         archive.file_under(src, dest, "quadq-fast", "a note")
     with pytest.raises(SystemExit, match="ran with the quadq_fast config, sac uses sac"):
         archive.file_under(src, dest, "sac", "a note")

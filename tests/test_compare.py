@@ -19,6 +19,7 @@ from chromium_check import check_in_chromium
 
 from sb3_quadq import QuadQ
 from sb3_quadq.experiments import compare, processes, report
+from sb3_quadq.experiments.matrix import HARD_TARGET
 from sb3_quadq.run_folder import read_state
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -93,6 +94,9 @@ FAST_CONFIG = ROOT / "zoo_configs" / "quadq_fast.yml"
         ("quadq-fast-smooth", ["mu_smoothness_coef:0.3"]),
         ("quadq-fast-sighted", ["policy_kwargs:'dict(twin_value=True)'"]),
         ("quadq-fast-batch-256", ["batch_size:256"]),
+        ("quadq-fast-hard-target", ["tau:1.0", "target_update_interval:1000"]),
+        ("quadq-fast-3-step", ["n_steps:3"]),
+        ("quadq-fast-hard-target-3-step", ["tau:1.0", "target_update_interval:1000", "n_steps:3"]),
     ],
 )
 @pytest.mark.parametrize("env", ["RampMerge-v1", "LaneChange-v0"])
@@ -120,7 +124,8 @@ def test_commands_of_the_fast_entry_and_its_ablations(tmp_path, name, params, en
     assert config["batch_size"] == 64
     for item in params:  # what train.py -params does with each (rl_zoo3's StoreDict evaluates the value)
         key, value = item.split(":", 1)
-        expected = {"n_steps": 1, "gradient_steps": 1, "mu_smoothness_coef": 0.3, "batch_size": 256,
+        expected = {"n_steps": 3 if name.endswith("3-step") else 1, "gradient_steps": 1, "mu_smoothness_coef": 0.3,
+                    "batch_size": 256, "tau": 1.0, "target_update_interval": 1000,
                     "policy_kwargs": "dict(twin_value=True)" if name.endswith("sighted") else
                     {"twin_value": False, **blind},
                     "exploration_noise_final_std": 0.02 if name.endswith("decay") else None}  # fmt: skip
@@ -130,22 +135,35 @@ def test_commands_of_the_fast_entry_and_its_ablations(tmp_path, name, params, en
     assert quadq[quadq.index("--conf-file") + 1] == str(ROOT / "zoo_configs" / "quadq.yml")
 
 
+def _quadq_arguments(env: str, entry: str) -> dict:
+    """The QuadQ constructor arguments, defaults included, that an entry's hyperparameters give on ``env``."""
+    hyperparams = {**compare.config_entry(FAST_CONFIG, env), **compare.ENTRIES[entry].overrides}
+    del hyperparams["n_timesteps"], hyperparams["policy"]  # the zoo's, not QuadQ's
+    bound = inspect.signature(QuadQ).bind_partial(**hyperparams)
+    bound.apply_defaults()
+    return dict(bound.arguments)
+
+
 @pytest.mark.parametrize(("env", "own", "other"), [("LaneChange-v0", "quadq-fast-constant-noise", "quadq-fast-noise-decay"),
                                                    ("RampMerge-v1", "quadq-fast-noise-decay", "quadq-fast-constant-noise")])
 def test_the_noise_entry_of_a_tasks_own_schedule_is_quadq_fast(env, own, other):
     """The noise schedule is per task: the entry with the task's own schedule builds quadq-fast's QuadQ argument for
     argument (so the lane study's constant-noise runs are quadq-fast's), the other entry does not."""
-    config = compare.config_entry(FAST_CONFIG, env)
+    assert _quadq_arguments(env, own) == _quadq_arguments(env, "quadq-fast")
+    assert _quadq_arguments(env, other) != _quadq_arguments(env, "quadq-fast")
 
-    def quadq_arguments(entry: str) -> dict:
-        hyperparams = {**config, **compare.ENTRIES[entry].overrides}
-        del hyperparams["n_timesteps"], hyperparams["policy"]  # the zoo's, not QuadQ's
-        bound = inspect.signature(QuadQ).bind_partial(**hyperparams)
-        bound.apply_defaults()
-        return dict(bound.arguments)
 
-    assert quadq_arguments(own) == quadq_arguments("quadq-fast")
-    assert quadq_arguments(other) != quadq_arguments("quadq-fast")
+@pytest.mark.parametrize("entry", ["quadq-fast-hard-target", "quadq-fast-3-step", "quadq-fast-hard-target-3-step"])
+def test_polyak_and_10_step_entries(entry):
+    """The merge's Polyak targets (tau 0.005 after every gradient step) and 10-step returns; the lane change has
+    neither, so there each entry that turns them off builds quadq-fast's QuadQ."""
+    merge = _quadq_arguments("RampMerge-v1", "quadq-fast")
+    assert (merge["tau"], merge["target_update_interval"], merge["n_steps"]) == (0.005, 1, 10)
+    ablation = _quadq_arguments("RampMerge-v1", entry)
+    off = {"quadq-fast-hard-target": {"tau": 1.0, "target_update_interval": 1000}, "quadq-fast-3-step": {"n_steps": 3}}
+    off["quadq-fast-hard-target-3-step"] = {**off["quadq-fast-hard-target"], **off["quadq-fast-3-step"]}
+    assert ablation == {**merge, **off[entry]}
+    assert _quadq_arguments("LaneChange-v0", entry) == _quadq_arguments("LaneChange-v0", "quadq-fast")
 
 
 def test_quadq_tuned_is_quadq_fast_without_its_options(tmp_path):
@@ -157,10 +175,15 @@ def test_quadq_tuned_is_quadq_fast_without_its_options(tmp_path):
     command = compare.train_command(compare.Run("quadq-tuned", "LaneChange-v0", 0), tmp_path, settings)
     assert command[command.index("--conf-file") + 1] == str(tuned) and "-params" not in command
     options = {"n_steps", "gradient_steps", "policy_kwargs", "exploration_noise_final_std", "exploration_fraction"}
+    targets = set(HARD_TARGET)  # the tuned config's hard copy, replaced by Polyak averaging on the merge
+    polyak = {"LaneChange-v0": HARD_TARGET, "RampMerge-v1": {"tau": 0.005, "target_update_interval": 1}}
     for env in ("LaneChange-v0", "RampMerge-v1"):
         base, fast = compare.config_entry(tuned, env), compare.config_entry(FAST_CONFIG, env)
-        assert {key: value for key, value in fast.items() if key not in options} == base, env
+        assert {key: value for key, value in fast.items() if key not in options | targets} == {
+            key: value for key, value in base.items() if key not in targets
+        }, env
         assert not options & set(base), env
+        assert {key: base[key] for key in targets} == HARD_TARGET and {key: fast[key] for key in targets} == polyak[env]
 
 
 def test_conf_file_replaces_the_config_of_an_algo_or_of_an_entrys_own(tmp_path):

@@ -57,6 +57,9 @@
 #                        speed-error rate, the slot's acceleration minus a_{t-1}), nor does eq. 6's D term on it;
 #   LaneChange-v0: excluded_features={'observation': [5]}    no head reads the last yaw acceleration (its control-error
 #                        rates are the lateral speed and its error, which the action does not hold).
+# - RampMerge-v1 only: tau: 0.005 with target_update_interval: 1, and n_steps: 10    Polyak averaging of the target
+#                        network after every gradient step instead of a hard copy every 1000, and 10-step returns (1 s)
+#                        instead of 3; each alone helped one seed of two, both together every seed (below).
 LaneChange-v0:
   n_timesteps: 160000
   policy: 'QuadQPolicy'
@@ -83,11 +86,12 @@ RampMerge-v1:
   learning_starts: 100
   batch_size: 64
   gamma: 0.99
-  tau: 1.0
-  target_update_interval: 1000
+  # Polyak targets with 10-step returns (the sixth and seventh options; together, not alone: see above).
+  tau: 0.005
+  target_update_interval: 1
   pretrain_steps: 1000
   exploration_noise_std: 0.1
-  n_steps: 3
+  n_steps: 10
   gradient_steps: 2
   policy_kwargs: "dict(twin_value=True, pid_rate_mask=[1, 0], excluded_features={'observation': [1], 'control_error_rate': [1]})"
   exploration_noise_final_std: 0.02

@@ -46,6 +46,8 @@ class Entry:
 
 #: QuadQ with the sample-efficiency options of issue 16 on (zoo_configs/quadq_fast.yml), and one ablation per option.
 FAST = "quadq_fast.yml"
+#: quadq_tuned.yml's target network: a hard copy every 1000 gradient steps, instead of Polyak averaging after each.
+HARD_TARGET = {"tau": 1.0, "target_update_interval": 1000}
 
 ENTRIES = {
     "quadq": Entry("quadq", "QuadQ"),
@@ -70,6 +72,13 @@ ENTRIES = {
     # The fifth option off: the config's policy_kwargs as they were before it (heads that read a_{t-1}).
     "quadq-fast-sighted": Entry(
         "quadq", "QuadQ-fast, heads read a_{t−1}", overrides={"policy_kwargs": "dict(twin_value=True)"}, conf_file=FAST
+    ),
+    # The merge's sixth and seventh options, Polyak targets and 10-step returns, off one at a time and both; on the lane
+    # change, whose config has neither, each of the three is quadq-fast itself.
+    "quadq-fast-hard-target": Entry("quadq", "QuadQ-fast, hard target copy", overrides=HARD_TARGET, conf_file=FAST),
+    "quadq-fast-3-step": Entry("quadq", "QuadQ-fast, 3-step returns", overrides={"n_steps": 3}, conf_file=FAST),
+    "quadq-fast-hard-target-3-step": Entry(
+        "quadq", "QuadQ-fast, hard targets, 3-step", overrides={**HARD_TARGET, "n_steps": 3}, conf_file=FAST
     ),
     # A lever tried and not adopted: SAC's batch size (docs/results/README.md, merge_100k).
     "quadq-fast-batch-256": Entry("quadq", "QuadQ-fast, batch 256", overrides={"batch_size": 256}, conf_file=FAST),
