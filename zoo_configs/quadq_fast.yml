@@ -43,9 +43,18 @@
 # 81, 81, 73, 88 %, RMS jerk 2.20 against 2.65 on those seeds, 75 against 118 training steps/s (more load beside
 # them); with the sighted heads it raised success (seeds 3, 4: 93, 81 % against 76, 68 %) by a full-amplitude
 # alternation (RMS jerk 28.2, 8.0; docs/results/batch256_merge_pilot).
+# Those merge figures (blind heads) are with a hard target copy every 1000 gradient steps and 3-step returns (compare's
+# quadq-fast-hard-target-3-step). With Polyak targets and 10-step returns (the sixth and seventh options below, this
+# entry since 6fdabad; merge_100k, seeds 0-4): last checkpoint 89, 93, 90, 92, 85 % (90 % [88, 92] against 77 %),
+# first >= 90 % at 8.3k, 33.3k, 16.7k, 25k, never (median 20.8k on 4/5 against 91.7k on 1/5; SAC gamma 0.99 83.3k on
+# 3/3), RMS jerk 2.01, 2.25, 3.21, 2.09, 1.97 (2.31; SAC gamma 0.99 2.50), P(this > SAC gamma 0.99) 0.63 [0.59, 0.66].
+# Each alone, same budget: Polyak with 3-step returns (quadq-fast-3-step) 79, 56 % on seeds 0, 3 (against 62, 73 %);
+# 10-step returns with the hard copy (quadq-fast-hard-target) 79 % on seed 0 [N10_MORE]. Tried on seed 0 and not
+# adopted (before Polyak / 10-step): a constant learning rate 1e-3 69 %, gamma 0.995 59 % (against 62 %).
 #
 # Each entry is the entry of zoo_configs/quadq_tuned.yml for the same env (its settings and budget, measured there),
-# with four options added at values picked as plausible, not tuned, and a fifth from the analysis above:
+# with four options added at values picked as plausible, not tuned, a fifth from the analysis above, and on the merge
+# a sixth and seventh from a pilot (above):
 # - n_steps: 3           3-step returns (0.3 s at 10 Hz), cut at episode ends and timeouts;
 # - gradient_steps: 2    two updates per env step (pretrain_steps counts gradient steps: 1000 of them now end 500
 #                        env steps after learning_starts);
