@@ -49,7 +49,9 @@
 # first >= 90 % at 8.3k, 33.3k, 16.7k, 25k, never (median 20.8k on 4/5 against 91.7k on 1/5; SAC gamma 0.99 83.3k on
 # 3/3), RMS jerk 2.01, 2.25, 3.21, 2.09, 1.97 (2.31; SAC gamma 0.99 2.50), P(this > SAC gamma 0.99) 0.63 [0.59, 0.66].
 # Each alone, same budget: Polyak with 3-step returns (quadq-fast-3-step) 79, 56 % on seeds 0, 3 (against 62, 73 %);
-# 10-step returns with the hard copy (quadq-fast-hard-target) 79 % on seed 0 [N10_MORE]. Tried on seed 0 and not
+# 10-step returns with the hard copy (quadq-fast-hard-target) 79, 93, 87 % on seeds 0, 1, 3 (90 % first: never, 25k,
+# 58.3k) against 89, 93, 92 % with both (8.3k, 33.3k, 25k): the longer returns carry most of the gain, Polyak adds
+# 0-10 points and an earlier 90 % on two seeds of three, and alone it hurts seed 3. Tried on seed 0 and not
 # adopted (before Polyak / 10-step): a constant learning rate 1e-3 69 %, gamma 0.995 59 % (against 62 %).
 #
 # Each entry is the entry of zoo_configs/quadq_tuned.yml for the same env (its settings and budget, measured there),
@@ -68,7 +70,7 @@
 #                        rates are the lateral speed and its error, which the action does not hold).
 # - RampMerge-v1 only: tau: 0.005 with target_update_interval: 1, and n_steps: 10    Polyak averaging of the target
 #                        network after every gradient step instead of a hard copy every 1000, and 10-step returns (1 s)
-#                        instead of 3; each alone helped one seed of two, both together every seed (below).
+#                        instead of 3; together better than either alone (above).
 LaneChange-v0:
   n_timesteps: 160000
   policy: 'QuadQPolicy'
