@@ -160,8 +160,8 @@ def test_polyak_and_10_step_entries(entry):
     merge = _quadq_arguments("RampMerge-v1", "quadq-fast")
     assert (merge["tau"], merge["target_update_interval"], merge["n_steps"]) == (0.005, 1, 10)
     ablation = _quadq_arguments("RampMerge-v1", entry)
-    off = {"quadq-fast-hard-target": {"tau": 1.0, "target_update_interval": 1000}, "quadq-fast-3-step": {"n_steps": 3}}
-    off["quadq-fast-hard-target-3-step"] = {**off["quadq-fast-hard-target"], **off["quadq-fast-3-step"]}
+    off = {"quadq-fast-hard-target": HARD_TARGET, "quadq-fast-3-step": {"n_steps": 3},
+           "quadq-fast-hard-target-3-step": {**HARD_TARGET, "n_steps": 3}}  # HARD_TARGET: quadq_tuned.yml's, tested below
     assert ablation == {**merge, **off[entry]}
     assert _quadq_arguments("LaneChange-v0", entry) == _quadq_arguments("LaneChange-v0", "quadq-fast")
 

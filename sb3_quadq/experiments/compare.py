@@ -17,8 +17,10 @@ sample-efficiency options on (``zoo_configs/quadq_fast.yml``), and each of ``qua
 ``quadq-fast-no-twin`` and ``quadq-fast-1-gradient-step`` turns one of them off, and ``quadq-fast-constant-noise``
 (on the merge) or ``quadq-fast-noise-decay`` (on the lane change) swaps the task's noise schedule for the other's;
 ``quadq-fast-smooth`` adds the comfort option ``mu_smoothness_coef`` (λ_T 0.3) to them; ``quadq-fast-sighted`` gives
-the heads back the ego's last action (the fifth option off) and ``quadq-fast-batch-256`` is a lever
-tried and not adopted (batch 256).
+the heads back the ego's last action (the fifth option off); ``quadq-fast-hard-target``, ``quadq-fast-3-step`` and
+``quadq-fast-hard-target-3-step`` turn off the merge's Polyak targets, its 10-step returns or both (on the lane
+change, which has neither, they are quadq-fast); ``quadq-fast-batch-256`` is a lever tried and not adopted
+(batch 256).
 ``ddpg-gamma-0.99``, ``td3-gamma-0.99`` and ``sac-gamma-0.99`` are the baselines' committed configs at QuadQ's
 discount, γ = 0.99 (their lane-change and ramp-merge configs have 0.95; the joint tasks' already 0.99).
 
