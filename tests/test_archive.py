@@ -213,3 +213,27 @@ def test_runs_are_filed_only_under_an_entry_whose_hyperparameters_they_have(tmp_
     shutil.copytree(run.log_folder(src), compare.Run("quadq-fast-no-twin", "RampMerge-v1", 0).log_folder(src))
     with pytest.raises(SystemExit, match="several entries on the same env and seed; name the one to file with --entry"):
         archive.file_under(src, tmp_path / "third", "quadq-fast-no-nstep", "two runs, one target")
+
+
+def test_a_run_given_another_config_by_conf_file_is_filed_under_that_configs_entry(tmp_path):
+    """``compare --algos quadq --conf-file quadq=zoo_configs/quadq_tuned.yml`` trains quadq-tuned's run under the name
+    quadq: ``--as quadq-tuned`` files it (the config it ran with is the one its settings name), ``--as quadq`` does not."""
+    src, dest = tmp_path / "out", tmp_path / "study"
+    tuned = str(ROOT / "zoo_configs" / "quadq_tuned.yml")
+    run = compare.Run("quadq", "RampMerge-v1", 3)
+    ran = compare.Settings(200, 2, 3, {"quadq": "/elsewhere/zoo_configs/quadq_tuned.yml"}, [])
+    recorded = compare.expected_hyperparams(run, compare.Settings(200, 2, 3, {"quadq": tuned}, []))
+    params_dir = run.log_folder(src) / "quadq" / "RampMerge-v1_1" / "RampMerge-v1"
+    params_dir.mkdir(parents=True)
+    (params_dir / "config.yml").write_text(yaml.dump(OrderedDict(sorted(recorded.items()))))
+    compare.write_run_file(run.log_folder(src), {"run": str(run), "status": "done", "settings": ran.as_dict(),
+                                                 "run_dir": "runs/quadq/RampMerge-v1/seed3/quadq/RampMerge-v1_1"})  # fmt: skip
+    for entry, config in (("quadq-fast", "quadq_fast"), ("sac", "sac")):
+        with pytest.raises(SystemExit, match=f"ran with the quadq_tuned config, {entry} uses {config}"):
+            archive.file_under(src, dest, entry, "a note")
+    assert archive.file_under(src, dest, "quadq-tuned", "ran as quadq with quadq_tuned.yml") == [
+        compare.Run("quadq-tuned", "RampMerge-v1", 3)]  # fmt: skip
+    moved = compare.read_run_file(compare.Run("quadq-tuned", "RampMerge-v1", 3), dest)
+    assert moved["settings"]["conf_files"] == {"quadq_tuned": "/elsewhere/zoo_configs/quadq_tuned.yml"}
+    assert compare.is_finished(compare.Run("quadq-tuned", "RampMerge-v1", 3), dest,
+                               compare.Settings(200, 2, 3, {"quadq_tuned": tuned}, []))  # fmt: skip

@@ -153,14 +153,15 @@ def file_under(src: str | Path, dest: str | Path, entry: str, note: str, only: s
 
 
 def _check_filing(run: Run, new: Run, src: Path, dest: Path) -> None:
-    if new.entry.config_name != run.entry.config_name:
-        raise SystemExit(f"archive: error: {run} ran with the {run.entry.config_name} config, {new.name} uses "
-                         f"{new.entry.config_name}")  # fmt: skip
-    if read_run_file(new, dest):
-        raise SystemExit(f"archive: error: {dest} already holds {new}; delete {new.log_folder(dest)} to replace it")
     record = read_run_file(run, src)
     if not isinstance(record.get("settings"), dict):
         raise SystemExit(f"archive: error: {run} in {src} was recorded without its settings; it cannot be checked")
+    trained = _trained_config(run, record["settings"])
+    if new.entry.algo != run.entry.algo or new.entry.config_name != trained:
+        raise SystemExit(f"archive: error: {run} ran with the {trained} config, {new.name} uses "
+                         f"{new.entry.config_name}")  # fmt: skip
+    if read_run_file(new, dest):
+        raise SystemExit(f"archive: error: {dest} already holds {new}; delete {new.log_folder(dest)} to replace it")
     settings = Settings(**{**record["settings"], "hyperparams": []})
     settings.conf_files = conf_files(argparse.ArgumentParser(), [], [new.entry])  # this checkout's config
     changed = changed_hyperparams(new, src, settings, run_folder=run.run_folder(src))
@@ -169,10 +170,20 @@ def _check_filing(run: Run, new: Run, src: Path, dest: Path) -> None:
                          f"({settings.conf_files[new.entry.config_name]}): {'; '.join(changed)}")  # fmt: skip
 
 
+def _trained_config(run: Run, settings: dict) -> str:
+    """The config ``run`` trained with: its entry's, or the file that ``compare --conf-file`` put in its place."""
+    path = (settings.get("conf_files") or {}).get(run.entry.config_name)
+    return Path(path).stem if path else run.entry.config_name
+
+
 def _rename_record(run: Run, new: Run, src: Path, dest: Path, note: str) -> None:
     record = read_run_file(run, src)
     folder = new.run_folder(dest)
     settings = {**record["settings"], "hyperparams": []}
+    trained = (settings.get("conf_files") or {}).get(run.entry.config_name)
+    if trained is not None:  # under the new entry's config name, as compare records its runs
+        others = {name: path for name, path in settings["conf_files"].items() if name != run.entry.config_name}
+        settings["conf_files"] = {**others, new.entry.config_name: trained}
     origin = {"run": str(run), "settings": record["settings"], **({"filed_from": record["filed_from"]}
                                                                     if "filed_from" in record else {})}  # fmt: skip
     record.update(run=str(new), settings=settings, filed_from=origin, note=note,
