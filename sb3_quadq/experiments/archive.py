@@ -156,7 +156,8 @@ def _check_filing(run: Run, new: Run, src: Path, dest: Path) -> None:
     record = read_run_file(run, src)
     if not isinstance(record.get("settings"), dict):
         raise SystemExit(f"archive: error: {run} in {src} was recorded without its settings; it cannot be checked")
-    trained = _trained_config(run, record["settings"])
+    path = _trained_conf_file(run, record["settings"])
+    trained = Path(path).stem if path else run.entry.config_name
     if new.entry.algo != run.entry.algo or new.entry.config_name != trained:
         raise SystemExit(f"archive: error: {run} ran with the {trained} config, {new.name} uses "
                          f"{new.entry.config_name}")  # fmt: skip
@@ -170,17 +171,17 @@ def _check_filing(run: Run, new: Run, src: Path, dest: Path) -> None:
                          f"({settings.conf_files[new.entry.config_name]}): {'; '.join(changed)}")  # fmt: skip
 
 
-def _trained_config(run: Run, settings: dict) -> str:
-    """The config ``run`` trained with: its entry's, or the file that ``compare --conf-file`` put in its place."""
-    path = (settings.get("conf_files") or {}).get(run.entry.config_name)
-    return Path(path).stem if path else run.entry.config_name
+def _trained_conf_file(run: Run, settings: dict) -> str | None:
+    """The config file ``run`` trained with as its settings name it (its entry's, or the one that ``compare
+    --conf-file`` put in its place); ``None`` where they do not name it."""
+    return (settings.get("conf_files") or {}).get(run.entry.config_name)
 
 
 def _rename_record(run: Run, new: Run, src: Path, dest: Path, note: str) -> None:
     record = read_run_file(run, src)
     folder = new.run_folder(dest)
     settings = {**record["settings"], "hyperparams": []}
-    trained = (settings.get("conf_files") or {}).get(run.entry.config_name)
+    trained = _trained_conf_file(run, settings)
     if trained is not None:  # under the new entry's config name, as compare records its runs
         others = {name: path for name, path in settings["conf_files"].items() if name != run.entry.config_name}
         settings["conf_files"] = {**others, new.entry.config_name: trained}
