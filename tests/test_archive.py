@@ -23,7 +23,8 @@ def files(folder: Path) -> set[str]:
 
 
 def final_table(out: Path) -> list[str]:
-    """The report's per-algorithm rows (what the runs measured), without the lines that name the rendering."""
+    """The report's per-algorithm rows (what the runs measured, the final table's and the endings'), without the lines
+    that name the rendering."""
     return [line for line in (out / "report.md").read_text().splitlines() if line.startswith("| QuadQ") or
             line.startswith("| TD3")]  # fmt: skip
 
@@ -60,7 +61,7 @@ def test_archive_renders_the_same_report_and_a_restored_archive_extends_the_stud
     # The report of the archive is the report of the trained folder.
     compare.main(["--report-only", "--out", str(kept)])
     pd.testing.assert_frame_equal(pd.read_csv(kept / "results.csv"), pd.read_csv(out / "results.csv"))
-    assert final_table(kept) == final_table(out) and len(final_table(kept)) == 2
+    assert final_table(kept) == final_table(out) and len(final_table(kept)) == 4  # 2 algorithms × 2 tables
     assert (kept / "figures" / "RampMerge-v1_fig6.png").is_file()
     assert (kept / "invocations.jsonl").read_text() == (out / "invocations.jsonl").read_text()
 

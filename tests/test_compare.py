@@ -481,6 +481,28 @@ def test_report_shows_success_over_commanded_episodes(tmp_path):
     assert results[results["algo"] == "td3"]["commanded_episodes"].isna().all()
 
 
+def test_report_shows_how_the_final_test_episodes_ended(tmp_path):
+    quadq = {0: ["success", "success", "forced_braking", "merge_failed"], 1: ["success"] * 3 + ["forced_braking"]}
+    for seed, reasons in quadq.items():
+        success = [float(r == "success") for r in reasons]
+        fake_compare_run(tmp_path, "quadq", "RampMerge-v1", seed, success, success, termination_reason=reasons)
+    reasons = ["success", "collision", "unsafe_merge", "unsafe_merge"]
+    fake_compare_run(tmp_path, "td3", "RampMerge-v1", 0, [1.0, 0.0, 0.0, 0.0], None, termination_reason=reasons,
+                     crashed=[0.0, 1.0, 0.0, 0.0])  # fmt: skip
+    # Pendulum reports no success: its "truncated" is no failure, so it gets no table.
+    fake_compare_run(tmp_path, "quadq", "Pendulum-v1", 0, [np.nan] * 4, None, termination_reason="truncated")
+    report.write_report(tmp_path)
+    md = (tmp_path / "report.md").read_text()
+    merge, pendulum = md.split("## RampMerge-v1")[1].split("## Reproducing")[0], md.split("## Pendulum-v1")[1]
+    assert report._ENDINGS_NOTE in merge and report._ENDINGS_NOTE not in pendulum.split("## RampMerge-v1")[0]
+    header = "| algorithm | episodes | success | collision | forced_braking | merge_failed | unsafe_merge |"
+    assert header in merge
+    label = compare.ENTRIES["quadq"].label
+    assert f"| {label} | 8 | 62.5 % | 0.0 % | 25.0 % | 12.5 % | 0.0 % |" in merge  # both seeds pooled
+    assert f"| {compare.ENTRIES['td3'].label} | 4 | 25.0 % | 25.0 % | 0.0 % | 0.0 % | 50.0 % |" in merge
+    assert "forced_braking</th>" in (tmp_path / "report.html").read_text()
+
+
 def test_report_rates_with_cis_performance_profiles_and_curves_in_time(tmp_path, monkeypatch):
     reasons = {0: ["success", "timeout", "success", "collision"], 1: ["success", "success", "timeout", "timeout"]}
     for seed, reason in reasons.items():

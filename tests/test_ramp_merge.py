@@ -2,6 +2,7 @@
 
 import gymnasium as gym
 import numpy as np
+import pandas as pd
 import pytest
 
 import sb3_quadq  # noqa: F401  (registers the envs)
@@ -41,6 +42,18 @@ def test_zero_action_fails_and_pd_passes():
     assert episodes["crashed"].sum() == 0
     table = validity_table(episodes)
     assert table.splitlines()[0].startswith("| policy | success | collisions |") and "| pd | " in table
+
+
+def test_validity_table_columns_are_the_failures_that_occurred():
+    """One column per failure reason seen in any policy's episodes, 0 % where that policy had none."""
+    reasons = {"zero": ["success", "forced_braking", "missed_gap", "forced_braking"], "pd": ["success"] * 3 + ["unsafe_merge"]}
+    episodes = pd.DataFrame([{"policy": name, "termination_reason": reason, "is_success": float(reason == "success"),
+                              "crashed": 0.0, "min_ttc": np.inf, "min_gap": 30.0, "return": -100.0}
+                             for name, rows in reasons.items() for reason in rows])  # fmt: skip
+    lines = validity_table(episodes).splitlines()
+    assert lines[0].startswith("| policy | success | collisions | forced_braking | missed_gap | unsafe_merge | min TTC")
+    assert lines[2].startswith("| zero | 25 % | 0 % | 50 % | 25 % | 0 % |")
+    assert lines[3].startswith("| pd | 75 % | 0 % | 0 % | 0 % | 25 % |")
 
 
 def test_every_failure_ends_the_episode_with_its_reason_and_penalty():

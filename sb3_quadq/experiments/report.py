@@ -8,7 +8,8 @@ The comparison report of :mod:`~sb3_quadq.experiments.compare`: ``report.html``,
 - Per env: learning curves (mean test return per checkpoint, 95 % stratified-bootstrap CI over seeds) and success
   rate curves, against env steps and against train.py's training clock; rliable's performance profiles of the final
   returns and of the runs' success rates; the paper's Fig. 6 panels at each algorithm's last checkpoint (first
-  seed); the final-performance table (success, collision and timeout rates with 95 % CIs).
+  seed); the final-performance table (success, collision and timeout rates with 95 % CIs) and how the final test
+  episodes ended (the share of each termination reason: the failure modes behind the success rate).
 - Final performance is measured on the last checkpoint's test episodes, which are the same scenarios for every run.
   rliable's score matrix is runs × tasks with the seeds as runs and the test scenarios as tasks: IQM and mean over
   all seed × scenario returns, 95 % CIs by stratified bootstrap (seeds resampled within each scenario), and the
@@ -40,7 +41,7 @@ import pandas as pd
 from sb3_quadq import plots
 from sb3_quadq.envs import ENV_IDS, default_reward_weights
 from sb3_quadq.experiments.matrix import ENTRIES, RUN_FILE, Run, code_commit, read_run_file, repository_config_path
-from sb3_quadq.experiments.results import markdown
+from sb3_quadq.experiments.results import ending_shares, markdown
 from sb3_quadq.run_folder import SUMMARY_COLUMNS, RunFolder, checkpoint_summary
 
 REPS = 2000  # bootstrap resamples
@@ -329,6 +330,26 @@ def final_table(
     return pd.DataFrame(rows).fillna("–")  # an algorithm with no finished run has no final estimates yet
 
 
+def endings_table(env: str, finals: dict[Run, pd.DataFrame]) -> pd.DataFrame | None:
+    """
+    How the last checkpoint's test episodes ended, per algorithm over its seeds × scenarios (%): the failure modes
+    behind the success rate, by the env's ``termination_reason``. ``None`` where no run records the reasons of a task
+    of ours (elsewhere "truncated" is no failure).
+    """
+    frames = []
+    for run in sorted((run for run in finals if run.env == env), key=run_order):
+        episodes = finals[run]
+        known = _column(episodes, "is_success").notna() & _column(episodes, "termination_reason").notna()
+        frames.append(episodes[known].assign(algorithm=ENTRIES[run.name].label))
+    episodes = pd.concat(frames) if frames else pd.DataFrame()
+    if episodes.empty:
+        return None
+    shares = ending_shares(episodes, "algorithm")
+    table = (100 * shares).map(lambda share: f"{share:.1f} %")
+    table.insert(0, "episodes", episodes.groupby("algorithm", sort=False).size().reindex(shares.index))
+    return table.rename_axis("algorithm").reset_index().rename_axis(None, axis=1)
+
+
 def _reached_cell(reached: pd.Series, number) -> str:
     """The median over the seeds that reached the threshold and how many did, ``"27,500 (4/5 seeds)"``."""
     if reached.empty:
@@ -572,7 +593,8 @@ def write_report(out: str | Path) -> list[Path]:
         fig6 = plot_last_checkpoints(env, out, [r for r in all_runs if r in finals], out / "figures" / f"{env}_fig6.png")
         figures += [figure for figure in (profiles, fig6) if figure is not None]
         written += figures
-        sections.append((env, final_table(env, results, runs, finals, other_reward), [p.relative_to(out) for p in figures]))
+        tables = final_table(env, results, runs, finals, other_reward), endings_table(env, finals)
+        sections.append((env, *tables, [p.relative_to(out) for p in figures]))
     info = provenance(out)
     (out / "provenance.json").write_text(json.dumps(info, indent=2, default=str))
     (out / "report.md").write_text(render_markdown(sections, runs, info))
@@ -680,8 +702,10 @@ def report_title(runs: pd.DataFrame) -> str:
 def render_markdown(sections: list, runs: pd.DataFrame, info: dict[str, Any]) -> str:
     parts = [f"# {report_title(runs)}", "", *[f"- {line}" for line in settings_lines(info, runs)], "",
              _STATISTICS_NOTE, ""]  # fmt: skip
-    for env, table, figures in sections:
+    for env, table, endings, figures in sections:
         parts += [f"## {env}", "", markdown(table), ""]
+        if endings is not None:
+            parts += [_ENDINGS_NOTE, "", markdown(endings), ""]
         parts += [f"![{env} {path.stem}]({path.as_posix()})" for path in figures] + [""]
     parts += ["## Reproducing", "", "Commands (in order):", ""]
     parts += [f"    {inv['command']}" for inv in info["invocations"]] + [""]
@@ -712,6 +736,12 @@ _STATISTICS_NOTE = (
 )
 
 
+_ENDINGS_NOTE = (
+    "How the last checkpoint's test episodes ended (the env's termination reason; share of each algorithm's seed × "
+    "scenario episodes, finished runs):"
+)
+
+
 def run_table(runs: pd.DataFrame, markdown: bool = True) -> pd.DataFrame:
     if runs.empty:
         return pd.DataFrame(columns=["algo", "env", "seed", "status"])
@@ -729,8 +759,10 @@ def render_html(sections: list, runs: pd.DataFrame, info: dict[str, Any]) -> str
     body = [f"<h1>{html.escape(report_title(runs))}</h1>", "<ul>"]
     body += [f"<li>{_inline_code(html.escape(line))}</li>" for line in settings_lines(info, runs)] + ["</ul>"]
     body += [f"<p class='note'>{html.escape(_STATISTICS_NOTE)}</p>"]
-    for env, table, figures in sections:
+    for env, table, endings, figures in sections:
         body += [f"<h2>{html.escape(env)}</h2>", table.to_html(index=False, border=0, classes="results")]
+        if endings is not None:
+            body += [f"<p>{html.escape(_ENDINGS_NOTE)}</p>", endings.to_html(index=False, border=0, classes="results")]
         body += [f"<figure><img src='{path.as_posix()}' alt='{html.escape(env)} {path.stem}'></figure>" for path in figures]
     body += ["<h2>Reproducing</h2>", "<p>Commands (in order):</p>"]
     body += [f"<pre>{html.escape(inv['command'])}</pre>" for inv in info["invocations"]]

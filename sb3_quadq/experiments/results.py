@@ -103,6 +103,17 @@ def markdown_table(summary: pd.DataFrame) -> str:
     return markdown(table) + "\n" + note
 
 
+def ending_shares(episodes: pd.DataFrame, by: str) -> pd.DataFrame:
+    """
+    How episodes ended: the share (0-1) of each ``termination_reason`` per group of ``by``, groups in first-seen order;
+    columns ``success`` and ``collision`` first (where they occurred), then the other reasons alphabetically.
+    """
+    shares = pd.crosstab(episodes[by], episodes["termination_reason"], normalize="index")
+    shares = shares.reindex(pd.unique(episodes[by]), fill_value=0.0)
+    first = [reason for reason in ("success", "collision") if reason in shares]
+    return shares[first + sorted(set(shares.columns) - set(first))]
+
+
 def commanded_cell(rate: float, count: float) -> str:
     """``"99 % (93)"``: success [%] over the commanded episodes and their number; '–' when unknown (older runs)."""
     if pd.isna(count):

@@ -25,7 +25,7 @@ import pandas as pd
 import sb3_quadq  # noqa: F401  (registers the envs)
 from sb3_quadq.envs.reference_policies import JOINT_REFERENCE_POLICIES, REFERENCE_POLICIES, ReferencePolicy
 from sb3_quadq.evaluation import run_test_episodes
-from sb3_quadq.experiments.results import commanded_cell, markdown
+from sb3_quadq.experiments.results import commanded_cell, ending_shares, markdown
 from sb3_quadq.run_folder import commanded_success
 
 SCENARIO_SEED = 1_000_000
@@ -55,11 +55,11 @@ def evaluate_reference_policies(env_id: str, n_episodes: int = 100, policies: Se
 
 def validity_table(episodes: pd.DataFrame) -> str:
     """Markdown table of :func:`evaluate_reference_policies`' rows, one line per policy."""
-    reasons = sorted(set(episodes["termination_reason"]) - {"success", "collision"})
+    shares = ending_shares(episodes, "policy") * 100
+    reasons = [reason for reason in shares.columns if reason not in ("success", "collision")]
     commanded = "commanded" in episodes and not episodes["commanded"].astype(float).gt(0.5).all()
     rows = []
     for name, group in episodes.groupby("policy", sort=False):
-        share = group["termination_reason"].value_counts(normalize=True) * 100
         ttc = np.percentile(group["min_ttc"], [10, 50], method="lower")  # "lower": inf (never closing) stays inf
         gap = np.percentile(group["min_gap"], [10, 50], method="lower")
         rows.append({
@@ -67,7 +67,7 @@ def validity_table(episodes: pd.DataFrame) -> str:
             "success": f"{100 * group['is_success'].mean():.0f} %",
             **({"success (commanded)": commanded_column(group)} if commanded else {}),
             "collisions": f"{100 * group['crashed'].mean():.0f} %",
-            **{reason: f"{share.get(reason, 0.0):.0f} %" for reason in reasons},
+            **{reason: f"{shares.loc[name, reason]:.0f} %" for reason in reasons},
             "min TTC p10 / p50 [s]": f"{ttc[0]:.2f} / {ttc[1]:.2f}",
             "min gap p10 / p50 [m]": f"{gap[0]:.1f} / {gap[1]:.1f}",
             "return": f"{group['return'].mean():.1f} ± {group['return'].std():.1f}",
