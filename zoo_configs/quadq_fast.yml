@@ -46,8 +46,11 @@
 # Those merge figures (blind heads) are with a hard target copy every 1000 gradient steps and 3-step returns (compare's
 # quadq-fast-hard-target-3-step). With Polyak targets and 10-step returns (the sixth and seventh options below, this
 # entry since 6fdabad; merge_100k, seeds 0-4): last checkpoint 89, 93, 90, 92, 85 % (90 % [88, 92] against 77 %),
-# first >= 90 % at 8.3k, 33.3k, 16.7k, 25k, never (median 20.8k on 4/5 against 91.7k on 1/5; SAC gamma 0.99 83.3k on
-# 3/3), RMS jerk 2.01, 2.25, 3.21, 2.09, 1.97 (2.31; SAC gamma 0.99 2.50), P(this > SAC gamma 0.99) 0.63 [0.59, 0.66].
+# first >= 90 % at 8.3k, 33.3k, 16.7k, 25k, never (median 20.8k on 4/5 against 91.7k on 1/5), RMS jerk 2.01, 2.25,
+# 3.21, 2.09, 1.97 (2.31). Against SAC gamma 0.99's five seeds (88, 90, 90, 99, 95 %, 92 % [91, 94]; 90 % first at a
+# median 66.7k on 5/5; RMS jerk 2.21): P(this > SAC gamma 0.99) 0.49 [0.46, 0.53] (0.63 against its seeds 0-2 alone),
+# jerk 4.5 % higher; 3.5 against 25.6 min of training to 90 %. Of its 51 failed final test episodes 18 are
+# merge_failed (it accelerates past the gap and reaches the end of the lane unmerged) against SAC's 3 of 38.
 # Each alone, same budget: Polyak with 3-step returns (quadq-fast-3-step) 79, 56 % on seeds 0, 3 (against 62, 73 %);
 # 10-step returns with the hard copy (quadq-fast-hard-target) 79, 93, 87 % on seeds 0, 1, 3 (90 % first: never, 25k,
 # 58.3k) against 89, 93, 92 % with both (8.3k, 33.3k, 25k): the longer returns carry most of the gain, Polyak adds
