@@ -413,6 +413,25 @@ def test_a_run_still_alive_from_a_killed_invocation_is_not_started_twice(tmp_pat
     assert not compare.still_running(compare.read_run_file(run, tmp_path))
 
 
+def test_a_run_finished_by_another_invocation_meanwhile_is_not_relaunched(tmp_path, capsys):
+    """Two compares on one --out with their runs in other orders: a queued run that the other finished after this one
+    listed its work is left as it is (a relaunch would rewrite its run.json: a new start, attempt and wall-clock)."""
+    flags = ["--algos", "td3", "--envs", "RampMerge-v1", "--seeds", "0", "--n-timesteps", "200", "--n-checkpoints", "1",
+             "--checkpoint-episodes", "2", "--out", str(tmp_path)]  # fmt: skip
+    compare.main(flags)
+    run = compare.Run("td3", "RampMerge-v1", 0)
+    record, log = (run.log_folder(tmp_path) / name for name in (compare.RUN_FILE, compare.TRAIN_LOG))
+    before = record.read_bytes(), log.read_bytes()
+    args = compare.parse_args(flags)
+    settings = compare.Settings(args.n_timesteps, args.n_checkpoints, args.checkpoint_episodes, args.conf_files,
+                                args.hyperparams)  # fmt: skip
+    progress = compare.Progress(1, 0, 1)
+    compare.run_local([run], tmp_path, settings, 1, progress)  # as the other invocation's queue would reach it
+    assert (record.read_bytes(), log.read_bytes()) == before
+    assert progress.done == 1 and progress.failed == 0
+    assert "td3/RampMerge-v1/seed0 was finished meanwhile by another invocation; left as it is" in capsys.readouterr().out
+
+
 def test_vectorised_probability_of_improvement_is_rliables():
     from rliable import metrics
 
@@ -442,6 +461,12 @@ def test_bootstrap_intervals_are_reproducible():
     assert all(np.array_equal(a, b) for a, b in zip(again[2], first[2], strict=True))
     assert report.final_estimates(x, seed=1)["iqm"][1:] != first[0]["iqm"][1:]  # the seed is what sets them
 
+def final_rows(md: str) -> dict[str, str]:
+    """The final table's lines by algorithm label (those before the endings table, which repeats the labels)."""
+    table = md.split(report._ENDINGS_NOTE)[0]
+    return {line.split(" | ")[0].lstrip("| "): line for line in table.splitlines() if line.startswith("| ")}
+
+
 def fake_compare_run(out: Path, name: str, env: str, seed: int, success: list[float], commanded: list[float] | None,
                      **columns: list | float):  # fmt: skip
     """A finished compare run with one checkpoint; ``commanded=None``: written before that column existed; ``columns``
@@ -470,7 +495,7 @@ def test_report_shows_success_over_commanded_episodes(tmp_path):
     report.write_report(tmp_path)
     md = (tmp_path / "report.md").read_text()
     assert "| success [95 % CI] | success (commanded) | collisions [95 % CI] | timeouts [95 % CI] |" in md
-    rows = {line.split(" | ")[0].lstrip("| "): line for line in md.splitlines() if line.startswith("| ")}
+    rows = final_rows(md)
     # Both seeds alike on every scenario: the bootstrap CI is the point; no termination reasons: no timeout rate.
     assert "| 75 % [75, 75] | 67 % (6/8) | 0 % [0, 0] | – |" in rows[compare.ENTRIES["quadq"].label]
     assert "| 100 % [100, 100] | – | 0 % [0, 0] | – |" in rows[compare.ENTRIES["td3"].label]
@@ -516,7 +541,7 @@ def test_report_rates_with_cis_performance_profiles_and_curves_in_time(tmp_path,
     monkeypatch.setattr(report, "_save", lambda fig, path: figures.setdefault(path.name, fig) and save(fig, path))
     report.write_report(tmp_path)
     md = (tmp_path / "report.md").read_text()
-    rows = {line.split(" | ")[0].lstrip("| "): line for line in md.splitlines() if line.startswith("| ")}
+    rows = final_rows(md)
     quadq, td3 = rows[compare.ENTRIES["quadq"].label], rows[compare.ENTRIES["td3"].label]
     # 3 timeouts in 8 episodes; the CI comes from resampling the two seeds within each scenario.
     cells = quadq.split(" | ")
@@ -551,7 +576,7 @@ def test_ablation_report_measures_against_quadq_fast(tmp_path):
     header = next(line for line in md.splitlines() if line.startswith("| algorithm")).split(" | ")
     column = header.index("P(QuadQ-fast > algo) [95 % CI]")
     assert "P(QuadQ > algo)" not in md
-    rows = {line.split(" | ")[0].lstrip("| "): line.split(" | ") for line in md.splitlines() if line.startswith("| ")}
+    rows = {label: line.split(" | ") for label, line in final_rows(md).items()}
     assert rows["QuadQ-fast"][column] == "–"
     assert rows[compare.ENTRIES["quadq-fast-no-twin"].label][column].startswith("1.00")  # fast wins every scenario
     assert rows["QuadQ"][column].startswith("1.00")
@@ -581,7 +606,7 @@ def test_an_entry_with_other_reward_weights_is_compared_by_the_weight_free_measu
     report.write_report(tmp_path)
     md = (tmp_path / "report.md").read_text()
     header = next(line for line in md.splitlines() if line.startswith("| algorithm")).split(" | ")
-    rows = {line.split(" | ")[0].lstrip("| "): line.split(" | ") for line in md.splitlines() if line.startswith("| ")}
+    rows = {label: line.split(" | ") for label, line in final_rows(md).items()}
     tuned = rows["QuadQ, front's comfort weights †"]
     for column in ("IQM return [95 % CI]", "mean return [95 % CI]", "P(QuadQ > algo) [95 % CI]"):
         assert tuned[header.index(column)] == "–"

@@ -180,6 +180,10 @@ def execute(run: Run, out: Path, settings: Settings) -> dict[str, Any]:
         print(f"[compare] {run} is still being trained by pid {previous['pid']} (an earlier invocation); "
               "wait for it or kill it, then rerun", flush=True)  # fmt: skip
         return {**previous, "status": "failed", "returncode": None}
+    if previous.get("status") == "done" and is_finished(run, out, settings):
+        # Another invocation on this --out finished it after this one listed its work: a relaunch would only rewrite
+        # its record (a new start, attempt and wall-clock) and its model file.
+        return {**previous, "finished_elsewhere": True}
     run_folder = run.run_folder(out)
     resume = run_folder.path if run_folder is not None and run_folder.state is not None else None
     if resume is None and folder.exists():
@@ -247,6 +251,11 @@ class Progress:
         self.last_line = 0.0
 
     def finished(self, run: Run, record: dict[str, Any], log_folder: Path) -> None:
+        if record.get("finished_elsewhere"):
+            self.done += 1
+            print(f"[compare] {run} was finished meanwhile by another invocation; left as it is", flush=True)
+            self.show(force=True)
+            return
         ok = record["status"] == "done"
         self.done += ok
         self.failed += not ok
