@@ -167,11 +167,15 @@ def _train_seconds(episodes: pd.DataFrame) -> float:
     return float(_column(episodes, "train_seconds").iloc[0])
 
 
+def _reason_known(episodes: pd.DataFrame) -> pd.Series:
+    """Episodes whose termination reason is a task outcome: only where the env reports success (a task of ours);
+    elsewhere "truncated" is no failure."""
+    return _column(episodes, "is_success").notna() & _column(episodes, "termination_reason").notna()
+
+
 def _timeouts(episodes: pd.DataFrame) -> np.ndarray:
-    """Episodes ended by the time limit; only where the env reports success (a task of ours): elsewhere
-    "truncated" is no failure."""
-    reason = _column(episodes, "termination_reason")
-    return np.where(_column(episodes, "is_success").isna() | reason.isna(), np.nan, reason == "timeout")
+    """Episodes ended by the time limit (NaN where :func:`_reason_known` is not)."""
+    return np.where(_reason_known(episodes), _column(episodes, "termination_reason") == "timeout", np.nan)
 
 
 # Per-episode outcome indicators of the final table's rates (NaN where a run folder does not record them).
@@ -334,13 +338,12 @@ def endings_table(env: str, finals: dict[Run, pd.DataFrame]) -> pd.DataFrame | N
     """
     How the last checkpoint's test episodes ended, per algorithm over its seeds × scenarios (%): the failure modes
     behind the success rate, by the env's ``termination_reason``. ``None`` where no run records the reasons of a task
-    of ours (elsewhere "truncated" is no failure).
+    of ours (:func:`_reason_known`).
     """
     frames = []
     for run in sorted((run for run in finals if run.env == env), key=run_order):
         episodes = finals[run]
-        known = _column(episodes, "is_success").notna() & _column(episodes, "termination_reason").notna()
-        frames.append(episodes[known].assign(algorithm=ENTRIES[run.name].label))
+        frames.append(episodes[_reason_known(episodes)].assign(algorithm=ENTRIES[run.name].label))
     episodes = pd.concat(frames) if frames else pd.DataFrame()
     if episodes.empty:
         return None
