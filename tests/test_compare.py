@@ -97,6 +97,9 @@ FAST_CONFIG = ROOT / "zoo_configs" / "quadq_fast.yml"
         ("quadq-fast-hard-target", ["tau:1.0", "target_update_interval:1000"]),
         ("quadq-fast-3-step", ["n_steps:3"]),
         ("quadq-fast-hard-target-3-step", ["tau:1.0", "target_update_interval:1000", "n_steps:3"]),
+        ("quadq-fast-hard-target-3-step-sighted",
+         ["tau:1.0", "target_update_interval:1000", "n_steps:3", "policy_kwargs:'dict(twin_value=True)'"]),
+        ("quadq-fast-hard-target-3-step-batch-256", ["tau:1.0", "target_update_interval:1000", "n_steps:3", "batch_size:256"]),
     ],
 )
 @pytest.mark.parametrize("env", ["RampMerge-v1", "LaneChange-v0"])
@@ -124,7 +127,7 @@ def test_commands_of_the_fast_entry_and_its_ablations(tmp_path, name, params, en
     assert config["batch_size"] == 64
     for item in params:  # what train.py -params does with each (rl_zoo3's StoreDict evaluates the value)
         key, value = item.split(":", 1)
-        expected = {"n_steps": 3 if name.endswith("3-step") else 1, "gradient_steps": 1, "mu_smoothness_coef": 0.3,
+        expected = {"n_steps": 3 if "3-step" in name else 1, "gradient_steps": 1, "mu_smoothness_coef": 0.3,
                     "batch_size": 256, "tau": 1.0, "target_update_interval": 1000,
                     "policy_kwargs": "dict(twin_value=True)" if name.endswith("sighted") else
                     {"twin_value": False, **blind},
@@ -164,6 +167,18 @@ def test_polyak_and_10_step_entries(entry):
            "quadq-fast-hard-target-3-step": {**HARD_TARGET, "n_steps": 3}}  # HARD_TARGET: quadq_tuned.yml's, tested below
     assert ablation == {**merge, **off[entry]}
     assert _quadq_arguments("LaneChange-v0", entry) == _quadq_arguments("LaneChange-v0", "quadq-fast")
+
+
+@pytest.mark.parametrize(("entry", "change", "lane"), [
+    ("quadq-fast-hard-target-3-step-sighted", {"policy_kwargs": "dict(twin_value=True)"}, "quadq-fast-sighted"),
+    ("quadq-fast-hard-target-3-step-batch-256", {"batch_size": 256}, "quadq-fast-batch-256")])
+def test_the_entries_of_levers_measured_before_polyak_and_10_step(entry, change, lane):
+    """The merge's runs of the sighted heads and of batch 256 from before its sixth and seventh options have entries of
+    their own: the config before them plus that one change; on the lane change they are the plain entries."""
+    before = _quadq_arguments("RampMerge-v1", "quadq-fast-hard-target-3-step")
+    assert _quadq_arguments("RampMerge-v1", entry) == {**before, **change}
+    assert _quadq_arguments("RampMerge-v1", entry) != _quadq_arguments("RampMerge-v1", lane)
+    assert _quadq_arguments("LaneChange-v0", entry) == _quadq_arguments("LaneChange-v0", lane)
 
 
 def test_quadq_tuned_is_quadq_fast_without_its_options(tmp_path):

@@ -20,7 +20,8 @@ sample-efficiency options on (``zoo_configs/quadq_fast.yml``), and each of ``qua
 the heads back the ego's last action (the fifth option off); ``quadq-fast-hard-target``, ``quadq-fast-3-step`` and
 ``quadq-fast-hard-target-3-step`` turn off the merge's Polyak targets, its 10-step returns or both (on the lane
 change, which has neither, they are quadq-fast); ``quadq-fast-batch-256`` is a lever tried and not adopted
-(batch 256).
+(batch 256); ``quadq-fast-hard-target-3-step-sighted`` and ``quadq-fast-hard-target-3-step-batch-256`` are those two
+as they were measured on the merge before its Polyak targets and 10-step returns.
 ``ddpg-gamma-0.99``, ``td3-gamma-0.99`` and ``sac-gamma-0.99`` are the baselines' committed configs at QuadQ's
 discount, γ = 0.99 (their lane-change and ramp-merge configs have 0.95; the joint tasks' already 0.99).
 

@@ -82,6 +82,16 @@ ENTRIES = {
     ),
     # A lever tried and not adopted: SAC's batch size (docs/results/README.md, merge_100k).
     "quadq-fast-batch-256": Entry("quadq", "QuadQ-fast, batch 256", overrides={"batch_size": 256}, conf_file=FAST),
+    # The fifth option off and batch 256 as they were measured on the merge before Polyak targets and 10-step returns
+    # (merge_100k's runs of them are filed here); on the lane change, quadq-fast-sighted and quadq-fast-batch-256.
+    "quadq-fast-hard-target-3-step-sighted": Entry(
+        "quadq", "QuadQ-fast, hard targets, 3-step, heads read a_{t−1}",
+        overrides={**HARD_TARGET, "n_steps": 3, "policy_kwargs": "dict(twin_value=True)"}, conf_file=FAST,
+    ),
+    "quadq-fast-hard-target-3-step-batch-256": Entry(
+        "quadq", "QuadQ-fast, hard targets, 3-step, batch 256", overrides={**HARD_TARGET, "n_steps": 3, "batch_size": 256},
+        conf_file=FAST,
+    ),
     # A comfort option added to quadq-fast, not one of its levers: λ_T 0.3 from a one-seed pilot on RampMerge-v1
     # (README, "Sample-efficiency options"; 1 and more cost success there).
     "quadq-fast-smooth": Entry(
