@@ -34,15 +34,15 @@
 # 67, 61 % (quadq_tuned.yml) and 48, 37 % (SAC); over five seeds 79 / 61 / 37 %, RMS jerk 3.89 against SAC's 2.32.
 # SAC at gamma 0.99 (compare's sac-gamma-0.99, merge_100k, seeds 0-2): 88, 90, 90 %, 90 % first at 83.3k, 100k, 66.7k,
 # RMS jerk 2.50: ahead of this entry on the merge (P(this > it) 0.40); the lead above was SAC's gamma 0.95.
-# The figures so far are of this entry with heads that read the ego's last acceleration (compare's quadq-fast-sighted,
-# its policy_kwargs dict(twin_value=True)). Its jerk is a learned step-to-step alternation (docs/results/README.md,
-# "Where the merge's alternation comes from"); with the heads blind to a_{t-1} (the fifth option below; merge_100k,
-# seeds 0-4): last checkpoint 62, 81, 81, 73, 88 % (77 % against 79 %), RMS jerk 1.78, 2.46, 4.28, 2.23, 1.62 (2.47
-# against 3.89 m/s^3; SAC gamma 0.99: 2.50), reversals of the acceleration ~0.10 of steps against 0.22-0.35.
-# Batch 256 (quadq-fast-batch-256, merge_100k, seeds 1-4) did not help the blind heads: 80, 76, 77, 76 % against
-# 81, 81, 73, 88 %, RMS jerk 2.20 against 2.65 on those seeds, 75 against 118 training steps/s (more load beside
-# them); with the sighted heads it raised success (seeds 3, 4: 93, 81 % against 76, 68 %) by a full-amplitude
-# alternation (RMS jerk 28.2, 8.0; docs/results/batch256_merge_pilot).
+# The figures so far are of this entry with heads that read the ego's last acceleration (compare's
+# quadq-fast-hard-target-3-step-sighted now: its policy_kwargs dict(twin_value=True)). Its jerk is a learned
+# step-to-step alternation (docs/results/README.md, "Where the merge's alternation comes from"); with the heads blind to
+# a_{t-1} (the fifth option below; merge_100k, seeds 0-4): last checkpoint 62, 81, 81, 73, 88 % (77 % against 79 %), RMS
+# jerk 1.78, 2.46, 4.28, 2.23, 1.62 (2.47 against 3.89 m/s^3; SAC gamma 0.99: 2.50), reversals of the acceleration ~0.10
+# of steps against 0.22-0.35. Batch 256 (quadq-fast-hard-target-3-step-batch-256 now, merge_100k, seeds 1-4) did not
+# help the blind heads: 80, 76, 77, 76 % against 81, 81, 73, 88 %, RMS jerk 2.20 against 2.65 on those seeds, 75 against
+# 118 training steps/s (more load beside them); with the sighted heads it raised success (seeds 3, 4: 93, 81 % against
+# 76, 68 %) by a full-amplitude alternation (RMS jerk 28.2, 8.0; docs/results/batch256_merge_pilot).
 # Those merge figures (blind heads) are with a hard target copy every 1000 gradient steps and 3-step returns (compare's
 # quadq-fast-hard-target-3-step). With Polyak targets and 10-step returns (the sixth and seventh options below, this
 # entry since 6fdabad; merge_100k, seeds 0-4): last checkpoint 89, 93, 90, 92, 85 % (90 % [88, 92] against 77 %),
