@@ -19,7 +19,7 @@ from chromium_check import check_in_chromium
 
 from sb3_quadq import QuadQ
 from sb3_quadq.experiments import compare, processes, report
-from sb3_quadq.experiments.matrix import HARD_TARGET
+from sb3_quadq.experiments.matrix import HARD_TARGET, code_commit
 from sb3_quadq.run_folder import read_state
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -741,3 +741,25 @@ def test_report_shows_the_note_of_a_moved_run(tmp_path):
     md, page = (tmp_path / "report.md").read_text(), (tmp_path / "report.html").read_text()
     assert "| command | note |" in md and f"| `x` | {note} |" in md and "| `x` |  |" in md
     assert f"<td>{note}</td>" in page
+
+
+@pytest.mark.skipif(shutil.which("git") is None, reason="needs git")
+def test_code_commit_is_marked_by_changes_to_the_code_only(tmp_path):
+    """A report written into a tracked docs/results folder, or an edited note, leaves the commit unmarked; an edited
+    module or zoo config marks it (the runs and reports record which code they come from)."""
+    git = ["git", "-C", str(tmp_path), "-c", "user.name=t", "-c", "user.email=t@t"]
+    for path in ("sb3_quadq/quadq.py", "zoo_configs/quadq.yml", "docs/results/report.md"):
+        (tmp_path / path).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / path).write_text("a\n")
+    subprocess.run([*git, "init", "-q"], check=True)
+    subprocess.run([*git, "add", "."], check=True)
+    subprocess.run([*git, "commit", "-qm", "c"], check=True)
+    head = subprocess.run([*git, "rev-parse", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
+    (tmp_path / "docs/results/report.md").write_text("b\n")
+    (tmp_path / "sb3_quadq/new.py").write_text("untracked\n")
+    assert code_commit(tmp_path) == head
+    for path in ("sb3_quadq/quadq.py", "zoo_configs/quadq.yml"):
+        (tmp_path / path).write_text("b\n")
+        assert code_commit(tmp_path) == f"{head} (with uncommitted changes)"
+        subprocess.run([*git, "checkout", "-q", path], check=True)
+    assert code_commit(tmp_path) == head
