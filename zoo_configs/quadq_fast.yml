@@ -59,8 +59,8 @@
 # Each option off against this entry (docs/results/ablations_merge_polyak, seeds 0-2, 1 gradient step also 3-4; this
 # entry 89, 93, 90, 92, 85 %, RMS jerk 2.31): 1-step returns 63, 68, 73 % (never 90 %); one V head 87, 80, 88 %;
 # 1 gradient step 92, 95, 83, 80, 81 % (90 % on 2 of 5 seeds); heads reading a_{t-1} 87, 86, 92 % at RMS jerk 5.60;
-# constant noise 91, 90, 93 % (90 % on 3 of 3, IQM return -113.4 against -120.4, P(this > it) 0.41): with Polyak
-# and 10-step returns the decay below is no longer better than constant noise (kept until seeds 3-4 and SAC say so).
+# constant noise 91, 90, 93, 86, 91 % (90 % [88, 92] as this entry, IQM return -121.1 against -120.4, P(this > it)
+# 0.51, RMS jerk 2.40, P(it > SAC gamma 0.99) 0.46 against 0.49): level, so the decay below stays.
 #
 # Each entry is the entry of zoo_configs/quadq_tuned.yml for the same env (its settings and budget, measured there),
 # with four options added at values picked as plausible, not tuned, a fifth from the analysis above, and on the merge
