@@ -476,6 +476,7 @@ def test_bootstrap_intervals_are_reproducible():
     assert all(np.array_equal(a, b) for a, b in zip(again[2], first[2], strict=True))
     assert report.final_estimates(x, seed=1)["iqm"][1:] != first[0]["iqm"][1:]  # the seed is what sets them
 
+
 def final_rows(md: str) -> dict[str, str]:
     """The final table's lines by algorithm label (those before the endings table, which repeats the labels)."""
     table = md.split(report._ENDINGS_NOTE)[0]

@@ -48,6 +48,10 @@ class Entry:
 FAST = "quadq_fast.yml"
 #: quadq_tuned.yml's target network: a hard copy every 1000 gradient steps, instead of Polyak averaging after each.
 HARD_TARGET = {"tau": 1.0, "target_update_interval": 1000}
+#: quadq_fast.yml's RampMerge-v1 entry before its Polyak targets and 10-step returns (a hard copy, 3-step returns).
+BEFORE_POLYAK = {**HARD_TARGET, "n_steps": 3}
+#: The config's policy_kwargs before the fifth option (heads that read a_{t-1}).
+SIGHTED = {"policy_kwargs": "dict(twin_value=True)"}
 
 ENTRIES = {
     "quadq": Entry("quadq", "QuadQ"),
@@ -71,26 +75,25 @@ ENTRIES = {
     ),
     # The fifth option off: the config's policy_kwargs as they were before it (heads that read a_{t-1}).
     "quadq-fast-sighted": Entry(
-        "quadq", "QuadQ-fast, heads read a_{t−1}", overrides={"policy_kwargs": "dict(twin_value=True)"}, conf_file=FAST
+        "quadq", "QuadQ-fast, heads read a_{t−1}", overrides=SIGHTED, conf_file=FAST
     ),
     # The merge's sixth and seventh options, Polyak targets and 10-step returns, off one at a time and both; on the lane
     # change, whose config has neither, each of the three is quadq-fast itself.
     "quadq-fast-hard-target": Entry("quadq", "QuadQ-fast, hard target copy", overrides=HARD_TARGET, conf_file=FAST),
     "quadq-fast-3-step": Entry("quadq", "QuadQ-fast, 3-step returns", overrides={"n_steps": 3}, conf_file=FAST),
     "quadq-fast-hard-target-3-step": Entry(
-        "quadq", "QuadQ-fast, hard targets, 3-step", overrides={**HARD_TARGET, "n_steps": 3}, conf_file=FAST
+        "quadq", "QuadQ-fast, hard targets, 3-step", overrides=BEFORE_POLYAK, conf_file=FAST
     ),
     # A lever tried and not adopted: SAC's batch size (docs/results/README.md, merge_100k).
     "quadq-fast-batch-256": Entry("quadq", "QuadQ-fast, batch 256", overrides={"batch_size": 256}, conf_file=FAST),
     # The fifth option off and batch 256 as they were measured on the merge before Polyak targets and 10-step returns
     # (merge_100k's runs of them are filed here); on the lane change, quadq-fast-sighted and quadq-fast-batch-256.
     "quadq-fast-hard-target-3-step-sighted": Entry(
-        "quadq", "QuadQ-fast, hard targets, 3-step, heads read a_{t−1}",
-        overrides={**HARD_TARGET, "n_steps": 3, "policy_kwargs": "dict(twin_value=True)"}, conf_file=FAST,
+        "quadq", "QuadQ-fast, hard targets, 3-step, heads read a_{t−1}", overrides={**BEFORE_POLYAK, **SIGHTED},
+        conf_file=FAST,
     ),
     "quadq-fast-hard-target-3-step-batch-256": Entry(
-        "quadq", "QuadQ-fast, hard targets, 3-step, batch 256", overrides={**HARD_TARGET, "n_steps": 3, "batch_size": 256},
-        conf_file=FAST,
+        "quadq", "QuadQ-fast, hard targets, 3-step, batch 256", overrides={**BEFORE_POLYAK, "batch_size": 256}, conf_file=FAST
     ),
     # A comfort option added to quadq-fast, not one of its levers: λ_T 0.3 from a one-seed pilot on RampMerge-v1
     # (README, "Sample-efficiency options"; 1 and more cost success there).
