@@ -1,0 +1,31 @@
+!!python/object/apply:collections.OrderedDict
+- - - batch_size
+    - 64
+  - - buffer_size
+    - 100000
+  - - exploration_fraction
+    - 0.5
+  - - exploration_noise_std
+    - 0.1
+  - - gamma
+    - 0.99
+  - - gradient_steps
+    - 2
+  - - learning_rate
+    - lin_5e-4
+  - - learning_starts
+    - 100
+  - - n_steps
+    - 3
+  - - n_timesteps
+    - 160000
+  - - policy
+    - QuadQPolicy
+  - - policy_kwargs
+    - 'dict(twin_value=True, excluded_features={''observation'': [5]})'
+  - - pretrain_steps
+    - 1000
+  - - target_update_interval
+    - 1000
+  - - tau
+    - 1.0
