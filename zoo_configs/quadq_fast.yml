@@ -56,6 +56,8 @@
 # 58.3k) against 89, 93, 92 % with both (8.3k, 33.3k, 25k): the longer returns carry most of the gain, Polyak adds
 # 0-10 points and an earlier 90 % on two seeds of three, and alone it hurts seed 3. Tried on seed 0 and not
 # adopted (before Polyak / 10-step): a constant learning rate 1e-3 69 %, gamma 0.995 59 % (against 62 %).
+# Tried and not adopted with this entry: 20-step returns (docs/results/nstep20_merge_pilot, seeds 0, 1) 87, 93 %
+# against 89, 93 %, 90 % first at 50k, 75k against 8.3k, 33.3k.
 # Each option off against this entry (docs/results/ablations_merge_polyak, seeds 0-2, 1 gradient step also 3-4; this
 # entry 89, 93, 90, 92, 85 %, RMS jerk 2.31): 1-step returns 63, 68, 73 % (never 90 %); one V head 87, 80, 88 %;
 # 1 gradient step 92, 95, 83, 80, 81 % (90 % on 2 of 5 seeds); heads reading a_{t-1} 87, 86, 92 % at RMS jerk 5.60;
