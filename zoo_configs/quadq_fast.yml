@@ -23,6 +23,12 @@
 # option below; docs/results/lane_change_60k, seeds 0-4): first >= 90 % at 20k, 20k, 15k, 15k, 30k (median 20k
 # against 15k), last checkpoint 99, 100, 100, 100, 98 %, RMS jerk 1.61, 1.10, 1.71, 1.51, 1.33 (1.45 against 1.58
 # m/s^3; SAC gamma 0.99 1.57).
+# The lane change's options off against the lane entry (docs/results/ablations_lane_change, 60k steps, seeds 0-2, 1
+# gradient step and the entry 0-4, one machine; the entry 99, 100, 100, 100, 98 %, 90 % first at 20k, 20k, 15k,
+# 15k, 30k, RMS jerk 1.43): 1-step returns 88, 83, 100 % (90 % first at 40k, 45k, 35k; 9 % timeouts); one V head
+# 100, 99, 100 % (5k, 15k, 40k; P(this > it) 0.61 on the test return); 1 gradient step 100, 97, 99, 99, 89 % (5k, 5k,
+# 20k, 5k, 15k; RMS jerk 1.13; P(this > it) 0.40; 1.6x the training steps/s). The lane keeps 2 gradient steps for
+# the end: every seed >= 98 % against one at 89 %; gradient_steps: 1 is the smoother, cheaper choice.
 # RampMerge-v1 (docs/results/sample_efficiency_merge: 100k steps, 12 x 100 checkpoints, seeds 0-2): last checkpoint
 # 87, 84, 80 % (first >= 90 %: 66.7k, never, never), against 40, 59, 80 % for quadq_tuned.yml and 37, 32, 31 % for
 # SAC (zoo_configs/sac.yml, never above 49 %) at the same budget (TD3 / DDPG: 25 / 27 %); no collisions.
@@ -63,12 +69,6 @@
 # 1 gradient step 92, 95, 83, 80, 81 % (90 % on 2 of 5 seeds); heads reading a_{t-1} 87, 86, 92 % at RMS jerk 5.60;
 # constant noise 91, 90, 93, 86, 91 % (90 % [88, 92] as this entry, IQM return -121.1 against -120.4, P(this > it)
 # 0.51, RMS jerk 2.40, P(it > SAC gamma 0.99) 0.46 against 0.49): level, so the decay below stays.
-# The lane change's options off against this entry (docs/results/ablations_lane_change, 60k steps, seeds 0-2, 1
-# gradient step and this entry 0-4, one machine; this entry 99, 100, 100, 100, 98 %, 90 % first at 20k, 20k, 15k,
-# 15k, 30k, RMS jerk 1.43): 1-step returns 88, 83, 100 % (90 % first at 40k, 45k, 35k; 9 % timeouts); one V head
-# 100, 99, 100 % (5k, 15k, 40k; P(this > it) 0.61 on the test return); 1 gradient step 100, 97, 99, 99, 89 % (5k, 5k,
-# 20k, 5k, 15k; RMS jerk 1.13; P(this > it) 0.40; 1.6x the training steps/s). The lane keeps 2 gradient steps for
-# the end: every seed >= 98 % against one at 89 %; gradient_steps: 1 is the smoother, cheaper choice.
 #
 # Each entry is the entry of zoo_configs/quadq_tuned.yml for the same env (its settings and budget, measured there),
 # with four options added at values picked as plausible, not tuned, a fifth from the analysis above, and on the merge
