@@ -123,3 +123,44 @@ RampMerge-v1:
   policy_kwargs: "dict(twin_value=True, pid_rate_mask=[1, 0], excluded_features={'observation': [1], 'control_error_rate': [1]})"
   exploration_noise_final_std: 0.02
   exploration_fraction: 0.5
+
+# The joint tasks (issue 17): quadq_tuned.yml's joint entries with the merge's levers above on (two V heads, 10-step
+# returns, Polyak targets, 2 gradient steps, the noise decay) and the blind heads carried over axis by axis: no head
+# reads a_{t-1} of either axis (long_acc, yaw_acceleration, acceleration), nor the rate of the speed-error channel
+# that feeds a_lg (that rate is the last a_lg itself), whose derivative term eq. 6 drops too. First run:
+# docs/results/joint_fast (seed 0, 200k steps).
+LaneChangeJoint-v0:
+  n_timesteps: 200000
+  policy: 'QuadQPolicy'
+  learning_rate: lin_5e-4
+  buffer_size: 100000
+  learning_starts: 100
+  batch_size: 64
+  gamma: 0.99
+  tau: 0.005
+  target_update_interval: 1
+  pretrain_steps: 1000
+  exploration_noise_std: 0.1
+  n_steps: 10
+  gradient_steps: 2
+  policy_kwargs: "dict(twin_value=True, pid_rate_mask=[1, 1, 0, 1], excluded_features={'observation': [1, 5, 37], 'control_error_rate': [2]})"
+  exploration_noise_final_std: 0.02
+  exploration_fraction: 0.5
+
+RampMergeJoint-v0:
+  n_timesteps: 200000
+  policy: 'QuadQPolicy'
+  learning_rate: lin_1e-3
+  buffer_size: 100000
+  learning_starts: 100
+  batch_size: 64
+  gamma: 0.99
+  tau: 0.005
+  target_update_interval: 1
+  pretrain_steps: 1000
+  exploration_noise_std: 0.1
+  n_steps: 10
+  gradient_steps: 2
+  policy_kwargs: "dict(twin_value=True, pid_rate_mask=[1, 1, 1, 0], excluded_features={'observation': [1, 12, 13], 'control_error_rate': [3]})"
+  exploration_noise_final_std: 0.02
+  exploration_fraction: 0.5
