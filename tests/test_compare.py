@@ -229,6 +229,8 @@ def test_conf_file_replaces_the_config_of_an_algo_or_of_an_entrys_own(tmp_path):
         (["--algos", "quadq", "--conf-file", "quadq_fast=x.yml"], "with ALGO among ['quadq']"),
         (["--algos", "quadq-fast", "--conf-file", "quadq_fast=x.yml"], "--conf-file 'quadq_fast=x.yml': no such file"),
         (["--algos", "quadq", "--hyperparams", "gamma=0.9"], "--hyperparams: expected KEY:VALUE"),
+        (["--algos", "quadq", "--hyperparams", "gamma:0.9", "learning_rate:lin_5e-4"],
+         "--hyperparams 'learning_rate:lin_5e-4': the value is not a Python expression"),
         (["--algos", "quadq", "--seeds", "0", "0"], "--seeds: repeated seeds"),
     ],
 )

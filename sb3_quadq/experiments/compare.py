@@ -149,10 +149,15 @@ def expected_hyperparams(run: Run, settings: Settings) -> dict[str, Any]:
     """The hyperparameters train.py records in ``config.yml`` for ``run``: its config entry, ``-params`` applied."""
     conf_file = Path(settings.conf_files[run.entry.config_name])
     hyperparams = config_entry(conf_file, run.env)
-    parser = argparse.ArgumentParser()
-    parser.add_argument("-params", nargs="+", action=StoreDict, default={})  # evaluated as train.py does
-    hyperparams.update(parser.parse_args(hyperparam_args(run, conf_file, settings.hyperparams)).params)
+    hyperparams.update(evaluate_params(hyperparam_args(run, conf_file, settings.hyperparams)[1:]))
     return hyperparams
+
+
+def evaluate_params(items: list[str]) -> dict[str, Any]:
+    """``KEY:VALUE`` items evaluated as train.py evaluates its ``-params`` (RL Zoo's ``StoreDict``)."""
+    parser = argparse.ArgumentParser()
+    parser.add_argument("-params", nargs="+", action=StoreDict, default={})
+    return parser.parse_args(["-params", *items]).params if items else {}
 
 
 def changed_hyperparams(run: Run, out: Path, settings: Settings, run_folder: RunFolder | None = None) -> list[str]:
@@ -380,6 +385,12 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         parser.error(f"--seeds: repeated seeds in {args.seeds}")
     if any(":" not in item for item in args.hyperparams):
         parser.error(f"--hyperparams: expected KEY:VALUE items, got {args.hyperparams}")
+    for item in args.hyperparams:  # train.py evaluates each value; fail here, before any run starts
+        try:
+            evaluate_params([item])
+        except Exception as error:
+            parser.error(f"--hyperparams {item!r}: the value is not a Python expression as train.py -params evaluates "
+                         f"it ({type(error).__name__}: {error}); quote strings, e.g. \"learning_rate:'lin_5e-4'\"")
     args.conf_files = conf_files(parser, args.conf_file, [ENTRIES[name] for name in args.algos])
     return args
 
