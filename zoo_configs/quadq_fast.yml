@@ -127,8 +127,13 @@ RampMerge-v1:
 # The joint tasks (issue 17): quadq_tuned.yml's joint entries with the merge's levers above on (two V heads, 10-step
 # returns, Polyak targets, 2 gradient steps, the noise decay) and the blind heads carried over axis by axis: no head
 # reads a_{t-1} of either axis (long_acc, yaw_acceleration, acceleration), nor the rate of the speed-error channel
-# that feeds a_lg (that rate is the last a_lg itself), whose derivative term eq. 6 drops too. First run:
-# docs/results/joint_fast (seed 0, 200k steps).
+# that feeds a_lg (that rate is the last a_lg itself), whose derivative term eq. 6 drops too. Measured at 200k steps,
+# 12 x 100 checkpoints (docs/results/joint_fast, joint_merge_lr_5e-4); neither meets issue 17's >= 90 % yet:
+#   LaneChangeJoint-v0, seeds 0-2: last checkpoint 81, 63, 74 % (best 87, 63, 74 %), 0 % collisions, the rest
+#     timeouts (the change does not settle laterally in time); quadq_tuned.yml gave 43 % on seed 0, with twin V,
+#     3-step returns and Polyak targets 73 %.
+#   RampMergeJoint-v0, seed 0: with the merge's lin_1e-3 85 % at 50k, then 49-60 % from 83k on (merge_failed and
+#     offroad growing); with lin_5e-4 (below) 56-75 % from 50k on and 73 % at the end, so the entry takes that rate.
 LaneChangeJoint-v0:
   n_timesteps: 200000
   policy: 'QuadQPolicy'
@@ -150,7 +155,7 @@ LaneChangeJoint-v0:
 RampMergeJoint-v0:
   n_timesteps: 200000
   policy: 'QuadQPolicy'
-  learning_rate: lin_1e-3
+  learning_rate: lin_5e-4  # the merge's lin_1e-3 collapsed after 50k (above)
   buffer_size: 100000
   learning_starts: 100
   batch_size: 64
