@@ -133,7 +133,8 @@ RampMerge-v1:
 #     timeouts (the change does not settle laterally in time); quadq_tuned.yml gave 43 % on seed 0, with twin V,
 #     3-step returns and Polyak targets 73 %.
 #   RampMergeJoint-v0, seed 0: with the merge's lin_1e-3 85 % at 50k, then 49-60 % from 83k on (merge_failed and
-#     offroad growing); with lin_5e-4 (below) 56-75 % from 50k on and 73 % at the end, so the entry takes that rate.
+#     offroad growing); with lin_5e-4 (below) 56-75 % from 50k on and 73 % at the end, so the entry takes that rate;
+#     seeds 1 and 2 at lin_5e-4 end at 77 and 78 % (0 % collisions).
 LaneChangeJoint-v0:
   n_timesteps: 200000
   policy: 'QuadQPolicy'
