@@ -133,9 +133,9 @@ RampMerge-v1:
 #     timeouts (the change does not settle laterally in time); quadq_tuned.yml gave 43 % on seed 0, with twin V,
 #     3-step returns and Polyak targets 73 %.
 #   RampMergeJoint-v0, seed 0: with the merge's lin_1e-3 85 % at 50k, then 49-60 % from 83k on (merge_failed and
-#     offroad growing); with lin_5e-4 (below) 56-75 % from 50k on and 73 % at the end, so the entry takes that rate;
-#     seeds 1 and 2 at lin_5e-4 end at 77 and 78 % (0 % collisions).
-LaneChangeJoint-v0:
+#     offroad growing); with the lane change's lin_5e-4 56-75 % from 50k on and 73 % at the end, so the entry shares
+#     the lane change's settings below; seeds 1 and 2 at lin_5e-4 end at 77 and 78 % (0 % collisions).
+LaneChangeJoint-v0: &joint
   n_timesteps: 200000
   policy: 'QuadQPolicy'
   learning_rate: lin_5e-4
@@ -154,19 +154,5 @@ LaneChangeJoint-v0:
   exploration_fraction: 0.5
 
 RampMergeJoint-v0:
-  n_timesteps: 200000
-  policy: 'QuadQPolicy'
-  learning_rate: lin_5e-4  # the merge's lin_1e-3 collapsed after 50k (above)
-  buffer_size: 100000
-  learning_starts: 100
-  batch_size: 64
-  gamma: 0.99
-  tau: 0.005
-  target_update_interval: 1
-  pretrain_steps: 1000
-  exploration_noise_std: 0.1
-  n_steps: 10
-  gradient_steps: 2
+  <<: *joint  # the same settings; only what the heads read differs
   policy_kwargs: "dict(twin_value=True, pid_rate_mask=[1, 1, 1, 0], excluded_features={'observation': [1, 12, 13], 'control_error_rate': [3]})"
-  exploration_noise_final_std: 0.02
-  exploration_fraction: 0.5
