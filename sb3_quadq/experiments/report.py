@@ -429,7 +429,7 @@ def plot_curves(env: str, results: pd.DataFrame, path: Path, other_reward: set[s
         if timed:
             clock = rows.pivot_table(index="seed", columns="timesteps", values="train_seconds").reindex(columns=steps)
             minutes = clock.mean(axis=0).to_numpy() / 60
-        label = f"{ENTRIES[algo].label} ({len(table)} seeds)"
+        label = f"{ENTRIES[algo].label} ({len(table)} seed{'s' if len(table) != 1 else ''})"
         for col, column, scale, _ in panels:
             if column == "return_mean" and algo in other_reward:
                 continue
