@@ -11,6 +11,7 @@ import sys
 import time
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import pandas as pd
 import pytest
@@ -18,6 +19,7 @@ import yaml
 from chromium_check import check_in_chromium
 
 from sb3_quadq import QuadQ
+from sb3_quadq.envs.rewards import LANE_CHANGE_JOINT_WEIGHTS
 from sb3_quadq.experiments import compare, processes, report
 from sb3_quadq.experiments.matrix import HARD_TARGET, code_commit
 from sb3_quadq.run_folder import read_state
@@ -167,6 +169,21 @@ def test_polyak_and_10_step_entries(entry):
            "quadq-fast-hard-target-3-step": {**HARD_TARGET, "n_steps": 3}}  # HARD_TARGET: quadq_tuned.yml's, tested below
     assert ablation == {**merge, **off[entry]}
     assert _quadq_arguments("LaneChange-v0", entry) == _quadq_arguments("LaneChange-v0", "quadq-fast")
+
+
+@pytest.mark.parametrize("weight", [0.15, 0.25])
+def test_lateral_weight_entries(tmp_path, weight):
+    """quadq-fast with only the env's lateral-deviation weight raised: train.py's -params give the env that weight and
+    Table 1's / the joint task's defaults for the others, and quadq-fast's QuadQ otherwise."""
+    entry = f"quadq-fast-lateral-{weight}"
+    settings = compare.Settings(500, 2, 3, {"quadq_fast": str(FAST_CONFIG)}, [])
+    command = compare.train_command(compare.Run(entry, "LaneChangeJoint-v0", 1), tmp_path, settings)
+    env_kwargs = compare.evaluate_params(command[command.index("-params") + 1 :])["env_kwargs"]
+    env = gym.make("LaneChangeJoint-v0", **env_kwargs).unwrapped
+    assert env.config["reward_weights"] == {**LANE_CHANGE_JOINT_WEIGHTS, "lateral_deviation": weight}
+    env.close()
+    assert set(compare.ENTRIES[entry].overrides) == {"env_kwargs"}  # quadq-fast's config otherwise
+    assert compare.ENTRIES[entry].config_name == compare.ENTRIES["quadq-fast"].config_name
 
 
 @pytest.mark.parametrize(("entry", "change", "lane"), [

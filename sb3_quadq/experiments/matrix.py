@@ -100,6 +100,15 @@ ENTRIES = {
     "quadq-fast-smooth": Entry(
         "quadq", "QuadQ-fast, smoothness λ_T 0.3", overrides={"mu_smoothness_coef": 0.3}, conf_file=FAST
     ),
+    # The joint lane change's lateral-deviation weight w_s2 (Table 1's 0.05) raised, a pilot of issue 17: its timeouts are
+    # changes that do not settle laterally in time (docs/results/README.md, "The joint lane change's lateral weight").
+    **{
+        f"quadq-fast-lateral-{weight}": Entry(
+            "quadq", f"QuadQ-fast, w_s2 {weight}", conf_file=FAST,
+            overrides={"env_kwargs": {"config": {"reward_weights": {"lateral_deviation": weight}}}},
+        )
+        for weight in (0.15, 0.25)
+    },
     # quadq_tuned.yml's settings with reward weights from the tuning study's Pareto front (docs/results/tuning): run
     # them beside "quadq" with --conf-file quadq=zoo_configs/quadq_tuned.yml to compare the paper's weights with them.
     "quadq-rewards-comfort": Entry("quadq", "QuadQ, front's comfort weights", conf_file="quadq_rewards_comfort.yml"),
