@@ -186,6 +186,21 @@ def test_lateral_weight_entries(tmp_path, weight):
     assert compare.ENTRIES[entry].config_name == compare.ENTRIES["quadq-fast"].config_name
 
 
+@pytest.mark.parametrize("env", ["LaneChangeJoint-v0", "RampMergeJoint-v0"])
+def test_wide_entry(tmp_path, env):
+    """quadq-fast-wide: quadq-fast's policy_kwargs on each task (what its heads read) with every head's hidden layers
+    [256, 256], and the QuadQ that train.py builds from them has those layers."""
+    settings = compare.Settings(500, 2, 3, {"quadq_fast": str(FAST_CONFIG)}, [])
+    command = compare.train_command(compare.Run("quadq-fast-wide", env, 1), tmp_path, settings)
+    policy_kwargs = compare.evaluate_params(command[command.index("-params") + 1 :])["policy_kwargs"]
+    assert policy_kwargs == {**eval(compare.config_entry(FAST_CONFIG, env)["policy_kwargs"]), "net_arch": [256, 256]}
+    assert not compare.ENTRIES["quadq-fast-wide"].overrides  # quadq-fast's config otherwise
+    model = QuadQ("QuadQPolicy", gym.make(env), policy_kwargs=policy_kwargs, device="cpu")
+    heads = model.policy.q_net.head_nets
+    assert sum(len(net.out_dims) for net in heads) == len(model.policy.q_net.head_names) == 6  # m, two V, three PID
+    assert all([shape[2] for shape in net.shapes[0:-2:2]] == [256, 256] for net in heads)
+
+
 @pytest.mark.parametrize(("entry", "change", "lane"), [
     ("quadq-fast-hard-target-3-step-sighted", {"policy_kwargs": "dict(twin_value=True)"}, "quadq-fast-sighted"),
     ("quadq-fast-hard-target-3-step-batch-256", {"batch_size": 256}, "quadq-fast-batch-256")])

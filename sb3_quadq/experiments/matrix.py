@@ -109,6 +109,11 @@ ENTRIES = {
         )
         for weight in (0.15, 0.25)
     },
+    # The baselines' hidden layers ([256, 256]) for every head instead of the paper's [64, 64], a pilot of issue 17 on the
+    # joint tasks, whose 2-D action gives M three entries and the PID network four error channels.
+    "quadq-fast-wide": Entry(
+        "quadq", "QuadQ-fast, heads [256, 256]", policy_kwargs={"net_arch": [256, 256]}, conf_file=FAST
+    ),
     # quadq_tuned.yml's settings with reward weights from the tuning study's Pareto front (docs/results/tuning): run
     # them beside "quadq" with --conf-file quadq=zoo_configs/quadq_tuned.yml to compare the paper's weights with them.
     "quadq-rewards-comfort": Entry("quadq", "QuadQ, front's comfort weights", conf_file="quadq_rewards_comfort.yml"),
