@@ -135,6 +135,8 @@ RampMerge-v1:
 #   RampMergeJoint-v0, seed 0: with the merge's lin_1e-3 85 % at 50k, then 49-60 % from 83k on (merge_failed and
 #     offroad growing); with the lane change's lin_5e-4 56-75 % from 50k on and 73 % at the end, so the entry shares
 #     the lane change's settings below; seeds 1 and 2 at lin_5e-4 end at 77 and 78 % (0 % collisions).
+#   Tried and not adopted (docs/results/README.md): w_s2 0.25 on the lane change (73 % pooled, as at 0.05), heads at
+#     [256, 256] (lane seed 1 43 %, merge seed 0 3 % at 83k), 300k steps on the lane change (seeds 1, 2: 84, 30 %).
 LaneChangeJoint-v0: &joint
   n_timesteps: 200000
   policy: 'QuadQPolicy'
