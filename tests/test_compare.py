@@ -171,14 +171,19 @@ def test_polyak_and_10_step_entries(entry):
     assert _quadq_arguments("LaneChange-v0", entry) == _quadq_arguments("LaneChange-v0", "quadq-fast")
 
 
+def _fast_entry_params(tmp_path: Path, entry: str, env: str) -> dict:
+    """The hyperparameters that an entry's train.py command sets with -params, as train.py evaluates them."""
+    settings = compare.Settings(500, 2, 3, {"quadq_fast": str(FAST_CONFIG)}, [])
+    command = compare.train_command(compare.Run(entry, env, 1), tmp_path, settings)
+    return compare.evaluate_params(command[command.index("-params") + 1 :])
+
+
 @pytest.mark.parametrize("weight", [0.15, 0.25])
 def test_lateral_weight_entries(tmp_path, weight):
     """quadq-fast with only the env's lateral-deviation weight raised: train.py's -params give the env that weight and
     Table 1's / the joint task's defaults for the others, and quadq-fast's QuadQ otherwise."""
     entry = f"quadq-fast-lateral-{weight}"
-    settings = compare.Settings(500, 2, 3, {"quadq_fast": str(FAST_CONFIG)}, [])
-    command = compare.train_command(compare.Run(entry, "LaneChangeJoint-v0", 1), tmp_path, settings)
-    env_kwargs = compare.evaluate_params(command[command.index("-params") + 1 :])["env_kwargs"]
+    env_kwargs = _fast_entry_params(tmp_path, entry, "LaneChangeJoint-v0")["env_kwargs"]
     env = gym.make("LaneChangeJoint-v0", **env_kwargs).unwrapped
     assert env.config["reward_weights"] == {**LANE_CHANGE_JOINT_WEIGHTS, "lateral_deviation": weight}
     env.close()
@@ -190,9 +195,7 @@ def test_lateral_weight_entries(tmp_path, weight):
 def test_wide_entry(tmp_path, env):
     """quadq-fast-wide: quadq-fast's policy_kwargs on each task (what its heads read) with every head's hidden layers
     [256, 256], and the QuadQ that train.py builds from them has those layers."""
-    settings = compare.Settings(500, 2, 3, {"quadq_fast": str(FAST_CONFIG)}, [])
-    command = compare.train_command(compare.Run("quadq-fast-wide", env, 1), tmp_path, settings)
-    policy_kwargs = compare.evaluate_params(command[command.index("-params") + 1 :])["policy_kwargs"]
+    policy_kwargs = _fast_entry_params(tmp_path, "quadq-fast-wide", env)["policy_kwargs"]
     assert policy_kwargs == {**eval(compare.config_entry(FAST_CONFIG, env)["policy_kwargs"]), "net_arch": [256, 256]}
     assert not compare.ENTRIES["quadq-fast-wide"].overrides  # quadq-fast's config otherwise
     model = QuadQ("QuadQPolicy", gym.make(env), policy_kwargs=policy_kwargs, device="cpu")
