@@ -15,8 +15,9 @@ compared on identical traffic (a paired comparison). Everything is written to th
 - ``checkpoint_metrics.csv``: one row per checkpoint × episode: ``train_seconds`` (train.py's clock of the
   training up to the checkpoint, summed over a resumed run's attempts, evaluation excluded), return, length,
   success, collision, termination reason, ``commanded`` (the env's end-of-episode ``info["commanded"]``: whether
-  its decision module asked for the manoeuvre; empty for envs without it) and the driving metrics of
-  ``sb3_quadq.envs.METRIC_KEYS``;
+  its decision module asked for the manoeuvre; empty for envs without it), ``command`` (the last step's
+  ``info["command"]``: the lane change's side, +1 left, -1 right, 0 none; empty for envs without it) and the driving
+  metrics of ``sb3_quadq.envs.METRIC_KEYS``;
 - ``checkpoint_traces.csv``: the per-step ego trace of the first ``n_trace_episodes`` episodes (paper Fig. 6), with
   the time since the episode's start (``time`` [s], the env's ``dt`` times the step; NaN for envs without ``dt``);
 - ``progress_from_<steps>.csv``: the training log (``train/loss`` ...), for the paper's Fig. 4;
@@ -64,7 +65,7 @@ from sb3_quadq.run_folder import (
 )
 
 EPISODE_COLUMNS = ("checkpoint", "timesteps", "train_seconds", "episode", "seed", "return", "length", "is_success",
-                   "crashed", "termination_reason", "commanded", *METRIC_KEYS)  # fmt: skip
+                   "crashed", "termination_reason", "commanded", "command", *METRIC_KEYS)  # fmt: skip
 TRACE_COLUMNS = ("checkpoint", "timesteps", "episode", "step", "time", "action", *TRACE_KEYS)
 
 
@@ -158,6 +159,7 @@ def run_test_episodes(
                     "crashed": _as_float(info.get("crashed")),
                     "termination_reason": info.get("termination_reason", "terminated" if terminated else "truncated"),
                     "commanded": _as_float(info.get("commanded")),
+                    "command": _as_float(info.get("command")),
                     **{key: _as_float(info.get(key)) for key in METRIC_KEYS},
                 }
                 slots[i] = None

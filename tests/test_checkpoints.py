@@ -332,13 +332,15 @@ def test_evaluation_rows_say_whether_the_episode_was_commanded(tmp_path):
     rows, _ = run_test_episodes(ZeroModel(), lambda: gym.make("LaneChange-v0"), seeds, n_envs=2)
     assert [r["commanded"] for r in rows] == [0.0, 1.0]
     assert [r["is_success"] for r in rows] == [1.0, 0.0]
+    assert rows[0]["command"] == 0.0 and rows[1]["command"] in (1.0, -1.0)  # no side; left or right
     from sb3_quadq.evaluation import EPISODE_COLUMNS, commanded_success
 
-    assert "commanded" in EPISODE_COLUMNS
+    assert "commanded" in EPISODE_COLUMNS and "command" in EPISODE_COLUMNS
     assert commanded_success([r["is_success"] for r in rows], [r["commanded"] for r in rows]) == (0.0, 1)
     assert np.isnan(commanded_success([1.0, 0.0], [np.nan, np.nan])[0])  # unknown (older runs, other envs)
     rows, _ = run_test_episodes(ZeroModel(), lambda: gym.make("RampMerge-v1"), [7], n_envs=1)
     assert rows[0]["commanded"] == 1.0  # the merge is always asked for
+    assert rows[0]["command"] in (0.0, 1.0)  # its command is a flag (1 once given), not a side
 
 
 def fake_run(log_folder: Path, env_id: str, seed: int, success: list[float], commanded: list[float] | None) -> Path:

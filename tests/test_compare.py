@@ -581,6 +581,26 @@ def test_report_shows_how_the_final_test_episodes_ended(tmp_path):
     assert "forced_braking</th>" in (tmp_path / "report.html").read_text()
 
 
+def test_report_shows_success_by_side(tmp_path):
+    # The lane change's command: +1 left, -1 right, 0 none (lane keeping, not counted). QuadQ fails its right changes.
+    for seed in (0, 1):
+        fake_compare_run(tmp_path, "quadq", "LaneChange-v0", seed, [1.0, 1.0, 0.0, 1.0], [1.0, 1.0, 1.0, 0.0],
+                         command=[1.0, 1.0, -1.0, 0.0])  # fmt: skip
+    fake_compare_run(tmp_path, "sac", "LaneChange-v0", 0, [1.0, 0.0, 1.0, 1.0], [1.0, 1.0, 1.0, 1.0],
+                     command=[1.0, 1.0, -1.0, -1.0])  # fmt: skip
+    fake_compare_run(tmp_path, "td3", "LaneChange-v0", 0, [1.0] * 4, [1.0] * 4)  # from before the column: left out
+    fake_compare_run(tmp_path, "quadq", "RampMerge-v1", 0, [1.0] * 4, [1.0] * 4, command=1.0)  # one side: no table
+    report.write_report(tmp_path)
+    md = (tmp_path / "report.md").read_text()
+    lane, merge = md.split("## LaneChange-v0")[1].split("## RampMerge-v1")
+    assert report._SIDES_NOTE in lane and report._SIDES_NOTE not in merge
+    assert "| algorithm | left changes | success left | right changes | success right |" in lane
+    assert f"| {compare.ENTRIES['quadq'].label} | 4 | 100 % | 2 | 0 % |" in lane  # both seeds pooled
+    assert f"| {compare.ENTRIES['sac'].label} | 2 | 50 % | 2 | 100 % |" in lane
+    assert f"| {compare.ENTRIES['td3'].label} |" not in lane.split(report._SIDES_NOTE)[1]
+    assert "success right</th>" in (tmp_path / "report.html").read_text()
+
+
 def test_report_rates_with_cis_performance_profiles_and_curves_in_time(tmp_path, monkeypatch):
     reasons = {0: ["success", "timeout", "success", "collision"], 1: ["success", "success", "timeout", "timeout"]}
     for seed, reason in reasons.items():

@@ -353,6 +353,35 @@ def endings_table(env: str, finals: dict[Run, pd.DataFrame]) -> pd.DataFrame | N
     return table.rename_axis("algorithm").reset_index().rename_axis(None, axis=1)
 
 
+#: The lane change's ``command`` column (``LaneChangeEnv.command``): the side the decision module chose.
+SIDES = {1.0: "left", -1.0: "right"}
+
+
+def sides_table(env: str, finals: dict[Run, pd.DataFrame]) -> pd.DataFrame | None:
+    """
+    Success of the last checkpoint's commanded test episodes by the side the decision module chose, per algorithm over
+    its seeds × scenarios: a policy that has learned the change to one side only shows here. ``None`` where no run
+    records a change to both sides (the merge, runs from before the ``command`` column).
+    """
+    frames = []
+    for run in sorted((run for run in finals if run.env == env), key=run_order):
+        episodes = finals[run]
+        frames.append(pd.DataFrame({"algorithm": ENTRIES[run.name].label, "side": _column(episodes, "command").map(SIDES),
+                                    "success": _column(episodes, "is_success").astype(float)}))  # fmt: skip
+    episodes = pd.concat(frames).dropna() if frames else pd.DataFrame(columns=["side"])
+    if set(episodes["side"]) != set(SIDES.values()):
+        return None
+    rows = []
+    for algorithm, group in episodes.groupby("algorithm", sort=False):
+        row = {"algorithm": algorithm}
+        for side in SIDES.values():
+            success = group.loc[group["side"] == side, "success"]
+            row[f"{side} changes"] = len(success)
+            row[f"success {side}"] = _percent(success.mean()) if len(success) else "–"
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
 def _reached_cell(reached: pd.Series, number) -> str:
     """The median over the seeds that reached the threshold and how many did, ``"27,500 (4/5 seeds)"``."""
     if reached.empty:
@@ -596,7 +625,7 @@ def write_report(out: str | Path) -> list[Path]:
         fig6 = plot_last_checkpoints(env, out, [r for r in all_runs if r in finals], out / "figures" / f"{env}_fig6.png")
         figures += [figure for figure in (profiles, fig6) if figure is not None]
         written += figures
-        tables = final_table(env, results, runs, finals, other_reward), endings_table(env, finals)
+        tables = final_table(env, results, runs, finals, other_reward), endings_table(env, finals), sides_table(env, finals)
         sections.append((env, *tables, [p.relative_to(out) for p in figures]))
     info = provenance(out)
     (out / "provenance.json").write_text(json.dumps(info, indent=2, default=str))
@@ -705,10 +734,12 @@ def report_title(runs: pd.DataFrame) -> str:
 def render_markdown(sections: list, runs: pd.DataFrame, info: dict[str, Any]) -> str:
     parts = [f"# {report_title(runs)}", "", *[f"- {line}" for line in settings_lines(info, runs)], "",
              _STATISTICS_NOTE, ""]  # fmt: skip
-    for env, table, endings, figures in sections:
+    for env, table, endings, sides, figures in sections:
         parts += [f"## {env}", "", markdown(table), ""]
         if endings is not None:
             parts += [_ENDINGS_NOTE, "", markdown(endings), ""]
+        if sides is not None:
+            parts += [_SIDES_NOTE, "", markdown(sides), ""]
         parts += [f"![{env} {path.stem}]({path.as_posix()})" for path in figures] + [""]
     parts += ["## Reproducing", "", "Commands (in order):", ""]
     parts += [f"    {inv['command']}" for inv in info["invocations"]] + [""]
@@ -744,6 +775,10 @@ _ENDINGS_NOTE = (
     "How the last checkpoint's test episodes ended (the env's termination reason; share of each algorithm's seed × "
     "scenario episodes, finished runs):"
 )
+_SIDES_NOTE = (
+    "Success of the last checkpoint's commanded test episodes by the side the decision module chose (each algorithm's "
+    "seed × scenario episodes pooled, finished runs; runs from before the episodes' command column are left out):"
+)
 
 
 def run_table(runs: pd.DataFrame, markdown: bool = True) -> pd.DataFrame:
@@ -763,10 +798,12 @@ def render_html(sections: list, runs: pd.DataFrame, info: dict[str, Any]) -> str
     body = [f"<h1>{html.escape(report_title(runs))}</h1>", "<ul>"]
     body += [f"<li>{_inline_code(html.escape(line))}</li>" for line in settings_lines(info, runs)] + ["</ul>"]
     body += [f"<p class='note'>{html.escape(_STATISTICS_NOTE)}</p>"]
-    for env, table, endings, figures in sections:
+    for env, table, endings, sides, figures in sections:
         body += [f"<h2>{html.escape(env)}</h2>", table.to_html(index=False, border=0, classes="results")]
         if endings is not None:
             body += [f"<p>{html.escape(_ENDINGS_NOTE)}</p>", endings.to_html(index=False, border=0, classes="results")]
+        if sides is not None:
+            body += [f"<p>{html.escape(_SIDES_NOTE)}</p>", sides.to_html(index=False, border=0, classes="results")]
         body += [f"<figure><img src='{path.as_posix()}' alt='{html.escape(env)} {path.stem}'></figure>" for path in figures]
     body += ["<h2>Reproducing</h2>", "<p>Commands (in order):</p>"]
     body += [f"<pre>{html.escape(inv['command'])}</pre>" for inv in info["invocations"]]
