@@ -15,6 +15,7 @@ import gymnasium as gym
 import numpy as np
 import pandas as pd
 import pytest
+import torch as th
 import yaml
 from chromium_check import check_in_chromium
 
@@ -202,6 +203,18 @@ def test_wide_entry(tmp_path, env):
     heads = model.policy.q_net.head_nets
     assert sum(len(net.out_dims) for net in heads) == len(model.policy.q_net.head_names) == 6  # m, two V, three PID
     assert all([shape[2] for shape in net.shapes[0:-2:2]] == [256, 256] for net in heads)
+
+
+def test_constant_noise_bound_entry(tmp_path):
+    """quadq-fast-constant-noise-bound-2: quadq-fast's config on the joint lane change with constant noise and the μ
+    heads' bound at 2, which the QuadQ that train.py builds from the -params keeps (a β_sen head at -3 is penalised)."""
+    params = _fast_entry_params(tmp_path, "quadq-fast-constant-noise-bound-2", "LaneChangeJoint-v0")
+    config_kwargs = eval(compare.config_entry(FAST_CONFIG, "LaneChangeJoint-v0")["policy_kwargs"])
+    assert params["policy_kwargs"] == {**config_kwargs, "mu_preactivation_bound": 2.0}
+    assert params["exploration_noise_final_std"] is None
+    model = QuadQ("QuadQPolicy", gym.make("LaneChangeJoint-v0"), policy_kwargs=params["policy_kwargs"], device="cpu")
+    heads = {"a_max": th.zeros(4, 2), "beta_sen": th.full((4, 2), -3.0), "t_trs": th.zeros(4, 4)}
+    assert model.policy.q_net.mu_bound_penalty(heads).item() == pytest.approx(1.0)  # (-3 - (-2))^2
 
 
 @pytest.mark.parametrize(("entry", "change", "lane"), [

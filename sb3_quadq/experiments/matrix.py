@@ -114,6 +114,13 @@ ENTRIES = {
     "quadq-fast-wide": Entry(
         "quadq", "QuadQ-fast, heads [256, 256]", policy_kwargs={"net_arch": [256, 256]}, conf_file=FAST
     ),
+    # Constant noise with the μ heads' raw outputs kept within ±2 instead of ±5 (a_max and β_sen ≳ 0.12, where their
+    # gradients live), a pilot of issue 17: on the joint lane change, the changes to one side fail where the yaw PID's
+    # β_sen or a_max has sunk to ~0.01 (docs/results/README.md, "The joint lane change with constant noise").
+    "quadq-fast-constant-noise-bound-2": Entry(
+        "quadq", "QuadQ-fast, constant noise, μ bound 2", overrides={"exploration_noise_final_std": None},
+        policy_kwargs={"mu_preactivation_bound": 2.0}, conf_file=FAST,
+    ),
     # quadq_tuned.yml's settings with reward weights from the tuning study's Pareto front (docs/results/tuning): run
     # them beside "quadq" with --conf-file quadq=zoo_configs/quadq_tuned.yml to compare the paper's weights with them.
     "quadq-rewards-comfort": Entry("quadq", "QuadQ, front's comfort weights", conf_file="quadq_rewards_comfort.yml"),
