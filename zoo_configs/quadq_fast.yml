@@ -136,7 +136,10 @@ RampMerge-v1:
 #     offroad growing); with the lane change's lin_5e-4 56-75 % from 50k on and 73 % at the end, so the entry shares
 #     the lane change's settings below; seeds 1 and 2 at lin_5e-4 end at 77 and 78 % (0 % collisions).
 #   Tried and not adopted (docs/results/README.md): w_s2 0.25 on the lane change (73 % pooled, as at 0.05), heads at
-#     [256, 256] (lane seed 1 43 %, merge seed 0 3 % at 83k), 300k steps on the lane change (seeds 1, 2: 84, 30 %).
+#     [256, 256] (lane seed 1 43 %, merge seed 0 3 % at 83k), 300k steps on the lane change (seeds 1, 2: 84, 30 %),
+#     constant noise (lane seeds 0-2 56, 92, 78 %, pooled 75 % against 73 %; merge seed 0 72 %), constant noise with
+#     mu_preactivation_bound 2 (lane seed 0 76 %). The lane change's failures are changes to one side, set in the first
+#     17k steps (docs/results/README.md, "The joint lane change with constant noise").
 LaneChangeJoint-v0: &joint
   n_timesteps: 200000
   policy: 'QuadQPolicy'
