@@ -116,7 +116,8 @@ ENTRIES = {
     ),
     # Constant noise with the μ heads' raw outputs kept within ±2 instead of ±5 (a_max and β_sen ≳ 0.12, where their
     # gradients live), a pilot of issue 17: on the joint lane change, the changes to one side fail where the yaw PID's
-    # β_sen or a_max has sunk to ~0.01 (docs/results/README.md, "The joint lane change with constant noise").
+    # β_sen or a_max has sunk to ~0.01. Seed 0 ended at 76 % with its right changes at 50 %; not adopted (docs/results/
+    # README.md, "The joint lane change with constant noise").
     "quadq-fast-constant-noise-bound-2": Entry(
         "quadq", "QuadQ-fast, constant noise, μ bound 2", overrides={"exploration_noise_final_std": None},
         policy_kwargs={"mu_preactivation_bound": 2.0}, conf_file=FAST,
