@@ -64,6 +64,8 @@ from sb3_quadq.run_folder import (
     zoo_checkpoint_name,
 )
 
+#: Episode i of every checkpoint starts from ``reset(seed=SCENARIO_SEED + i)`` (``CheckpointEvalCallback``'s default).
+SCENARIO_SEED = 1_000_000
 EPISODE_COLUMNS = ("checkpoint", "timesteps", "train_seconds", "episode", "seed", "return", "length", "is_success",
                    "crashed", "termination_reason", "commanded", "command", *METRIC_KEYS)  # fmt: skip
 TRACE_COLUMNS = ("checkpoint", "timesteps", "episode", "step", "time", "action", *TRACE_KEYS)
@@ -282,7 +284,7 @@ class CheckpointEvalCallback(BaseCallback):
         total_timesteps: int | None = None,
         n_eval_envs: int = 10,
         n_eval_workers: int = 1,
-        scenario_seed: int = 1_000_000,
+        scenario_seed: int = SCENARIO_SEED,
         n_trace_episodes: int = 10,
         save_replay_buffer: bool = True,
         verbose: int = 1,

@@ -61,6 +61,8 @@ LANE_WIDTH = 4.0
 SPEED_LIMIT = 40.0  # [m/s]: above the 120 km/h desired speeds (lanes clip target speeds to their limit)
 # [m] smallest curve radius: at 33 m/s (120 km/h) the curve alone then takes 0.33 of the 0.5 rad/s yaw-rate bound
 MIN_CURVE_RADIUS = 100.0
+#: ``command`` (``info["command"]``, ``checkpoint_metrics.csv``) of each side: left is towards lane 0.
+COMMAND_SIDES = {"left": 1, "right": -1}
 
 _SLOTS = ("current_front", "current_rear", "left_front", "left_rear", "right_front", "right_rear")
 
@@ -261,13 +263,12 @@ class LaneChangeEnv(DrivingTaskEnv):
         return not (front_unsafe or rear_unsafe)
 
     def _issue_command(self) -> None:
-        sides = {"left": 1, "right": -1}
         wanted = ["left", "right"] if self.config["command_direction"] == "random" else [self.config["command_direction"]]
-        feasible = [s for s in wanted if self._side_feasible(self.start_lane - sides[s])]
+        feasible = [s for s in wanted if self._side_feasible(self.start_lane - COMMAND_SIDES[s])]
         if not feasible:
             return
         side = feasible[int(self.np_random.integers(len(feasible)))] if len(feasible) > 1 else feasible[0]
-        self.command = sides[side]
+        self.command = COMMAND_SIDES[side]
         self.target_lane = self.start_lane - self.command  # left = towards lane 0
         self.command_time = self.time
         target_index = ("a", "b", self.target_lane)

@@ -40,6 +40,7 @@ import pandas as pd
 
 from sb3_quadq import plots
 from sb3_quadq.envs import ENV_IDS, default_reward_weights
+from sb3_quadq.envs.lane_change import COMMAND_SIDES
 from sb3_quadq.experiments.matrix import ENTRIES, RUN_FILE, Run, code_commit, read_run_file, repository_config_path
 from sb3_quadq.experiments.results import ending_shares, markdown
 from sb3_quadq.run_folder import SUMMARY_COLUMNS, RunFolder, checkpoint_summary
@@ -353,8 +354,8 @@ def endings_table(env: str, finals: dict[Run, pd.DataFrame]) -> pd.DataFrame | N
     return table.rename_axis("algorithm").reset_index().rename_axis(None, axis=1)
 
 
-#: The lane change's ``command`` column (``LaneChangeEnv.command``): the side the decision module chose.
-SIDES = {1.0: "left", -1.0: "right"}
+#: The lane change's ``command`` column (``LaneChangeEnv.command``) by the side the decision module chose.
+SIDES = {float(command): side for side, command in COMMAND_SIDES.items()}
 
 
 def sides_table(env: str, finals: dict[Run, pd.DataFrame]) -> pd.DataFrame | None:

@@ -24,11 +24,9 @@ import pandas as pd
 
 import sb3_quadq  # noqa: F401  (registers the envs)
 from sb3_quadq.envs.reference_policies import JOINT_REFERENCE_POLICIES, REFERENCE_POLICIES, ReferencePolicy
-from sb3_quadq.evaluation import run_test_episodes
+from sb3_quadq.evaluation import SCENARIO_SEED, run_test_episodes
 from sb3_quadq.experiments.results import commanded_cell, ending_shares, markdown
 from sb3_quadq.run_folder import commanded_success
-
-SCENARIO_SEED = 1_000_000
 
 
 def evaluate_reference_policies(env_id: str, n_episodes: int = 100, policies: Sequence[str] = REFERENCE_POLICIES,

@@ -16,11 +16,10 @@ import numpy as np
 import torch as th
 
 import sb3_quadq  # noqa: F401  (registers the envs)
-from sb3_quadq.evaluation import run_test_episodes
+from sb3_quadq.evaluation import SCENARIO_SEED, run_test_episodes
+from sb3_quadq.experiments.report import SIDES
 from sb3_quadq.quadq import QuadQ
 from sb3_quadq.quadq.policies import QuadraticQNetwork
-
-SCENARIO_SEED = 1_000_000  # CheckpointEvalCallback's scenario_seed: episode i is reset(seed=SCENARIO_SEED + i)
 
 parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
 parser.add_argument("model")
@@ -61,7 +60,7 @@ if args.trace is not None:
 rows, _ = run_test_episodes(model, lambda: gym.make(args.env), [SCENARIO_SEED + i for i in range(100)])
 by_side = collections.defaultdict(collections.Counter)
 for row in rows:
-    by_side[{1.0: "left", -1.0: "right", 0.0: "none"}[row["command"]]][row["termination_reason"]] += 1
+    by_side[SIDES.get(row["command"], "none")][row["termination_reason"]] += 1
 print(f"{args.model}: success {np.mean([r['is_success'] for r in rows]):.0%}")
 for side, reasons in sorted(by_side.items()):
     print(f"  {side}: {sum(reasons.values())} episodes, {dict(reasons)}")
