@@ -335,17 +335,22 @@ def final_table(
     return pd.DataFrame(rows).fillna("–")  # an algorithm with no finished run has no final estimates yet
 
 
+def _final_episodes(env: str, finals: dict[Run, pd.DataFrame]) -> pd.DataFrame:
+    """The last-checkpoint test episodes of every finished run on ``env``, in run order, with the run's ``algorithm``
+    label; a column some runs did not record is NaN for theirs."""
+    frames = [finals[run].assign(algorithm=ENTRIES[run.name].label)
+              for run in sorted((run for run in finals if run.env == env), key=run_order)]  # fmt: skip
+    return pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=["algorithm"])
+
+
 def endings_table(env: str, finals: dict[Run, pd.DataFrame]) -> pd.DataFrame | None:
     """
     How the last checkpoint's test episodes ended, per algorithm over its seeds × scenarios (%): the failure modes
     behind the success rate, by the env's ``termination_reason``. ``None`` where no run records the reasons of a task
     of ours (:func:`_reason_known`).
     """
-    frames = []
-    for run in sorted((run for run in finals if run.env == env), key=run_order):
-        episodes = finals[run]
-        frames.append(episodes[_reason_known(episodes)].assign(algorithm=ENTRIES[run.name].label))
-    episodes = pd.concat(frames) if frames else pd.DataFrame()
+    episodes = _final_episodes(env, finals)
+    episodes = episodes[_reason_known(episodes)]
     if episodes.empty:
         return None
     shares = ending_shares(episodes, "algorithm")
@@ -364,12 +369,9 @@ def sides_table(env: str, finals: dict[Run, pd.DataFrame]) -> pd.DataFrame | Non
     its seeds × scenarios: a policy that has learned the change to one side only shows here. ``None`` where no run
     records a change to both sides (the merge, runs from before the ``command`` column).
     """
-    frames = []
-    for run in sorted((run for run in finals if run.env == env), key=run_order):
-        episodes = finals[run]
-        frames.append(pd.DataFrame({"algorithm": ENTRIES[run.name].label, "side": _column(episodes, "command").map(SIDES),
-                                    "success": _column(episodes, "is_success").astype(float)}))  # fmt: skip
-    episodes = pd.concat(frames).dropna() if frames else pd.DataFrame(columns=["side"])
+    episodes = _final_episodes(env, finals)
+    episodes = pd.DataFrame({"algorithm": episodes["algorithm"], "side": _column(episodes, "command").map(SIDES),
+                             "success": _column(episodes, "is_success").astype(float)}).dropna()  # fmt: skip
     if set(episodes["side"]) != set(SIDES.values()):
         return None
     rows = []
