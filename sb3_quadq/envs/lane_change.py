@@ -51,6 +51,7 @@ from highway_env.road.road import RoadNetwork
 
 from sb3_quadq.envs.base import DrivingTaskEnv
 from sb3_quadq.envs.config import Key, weights_key
+from sb3_quadq.envs.mirror import Mirror, named_mirror
 from sb3_quadq.envs.observation import VEHICLE_FEATURES, vehicle_slot
 from sb3_quadq.envs.rewards import LANE_CHANGE_WEIGHTS, lane_change_reward
 from sb3_quadq.envs.road import FastRoad, LaneChain
@@ -98,6 +99,14 @@ class LaneChangeEnv(DrivingTaskEnv):
     )
     TASK = "lane_change"
     CONTROL_ERROR_CHANNELS = ("lateral_offset_right [m]", "lateral_speed_error [m/s] (or heading_error [rad])")
+    #: What the left/right mirror (:meth:`mirror_map`) negates: features by name, control-error channels and action
+    #: entries by index; features named with left and right swap.
+    MIRROR_NEGATED_FEATURES = frozenset(
+        ("lateral", "heading", "yaw_rate", "yaw_acceleration", "command", "target_offset", "curvature",
+         *(f"{slot}_dy" for slot in _SLOTS))
+    )  # fmt: skip
+    MIRROR_NEGATED_CHANNELS = (0, 1)
+    MIRROR_NEGATED_ACTIONS = (0,)  # the yaw acceleration
     JERK_AXIS = "lateral"
     _chain: LaneChain | None = None  # the start lane's lane chain on a curved road (its coordinate is the road's)
     TASK_SCHEMA: ClassVar[dict] = {
@@ -164,6 +173,28 @@ class LaneChangeEnv(DrivingTaskEnv):
                 "Invalid config: 'curve_length' / 'curve_radius' (the angle the curve turns) must be at most pi/2, got "
                 f"{config['curve_length']} / {radius}"
             )
+
+    def mirror_map(self) -> Mirror:
+        """The left/right mirror of this task's observation and action (``sb3_quadq.envs.mirror``).
+
+        The task is its own mirror image (a change to the left mirrored is one to the right, under the mirrored
+        actions, with the same rewards) on a straight road with the ego starting in the middle lane.
+        """
+        if self.config["curve_radius"] or self.config["lanes_count"] % 2 == 0:
+            raise ValueError(
+                "The lane change is its own mirror image only on a straight road with the start lane in the middle: "
+                "'curve_radius' must be None or 0 and 'lanes_count' odd, got "
+                f"{self.config['curve_radius']!r} and {self.config['lanes_count']!r}"
+            )
+        sources, signs = named_mirror([name for name, _, _ in self.FEATURES], self.MIRROR_NEGATED_FEATURES)
+        channels = len(self.CONTROL_ERROR_CHANNELS)
+        channel_signs = np.array([-1.0 if i in self.MIRROR_NEGATED_CHANNELS else 1.0 for i in range(channels)], np.float32)
+        actions = self.action_space.shape[0]
+        return Mirror(
+            sources={"observation": sources, "control_error": np.arange(channels), "control_error_rate": np.arange(channels)},
+            signs={"observation": signs, "control_error": channel_signs, "control_error_rate": channel_signs},
+            action_signs=np.array([-1.0 if i in self.MIRROR_NEGATED_ACTIONS else 1.0 for i in range(actions)], np.float32),
+        )
 
     def _make_action_type(self) -> YawAccelerationAction:
         return YawAccelerationAction(self, self.config["max_yaw_acceleration"], self.config["max_yaw_rate"])

@@ -122,6 +122,11 @@ ENTRIES = {
         "quadq", "QuadQ-fast, constant noise, μ bound 2", overrides={"exploration_noise_final_std": None},
         policy_kwargs={"mu_preactivation_bound": 2.0}, conf_file=FAST,
     ),
+    # Each replayed transition mirrored left/right with p = 1/2 (QuadQ's mirror_augmentation), a pilot of issue 17 on the
+    # joint lane change, whose failing seeds fail the changes to one side only.
+    "quadq-fast-mirror": Entry(
+        "quadq", "QuadQ-fast, mirror augmentation", overrides={"mirror_augmentation": True}, conf_file=FAST
+    ),
     # quadq_tuned.yml's settings with reward weights from the tuning study's Pareto front (docs/results/tuning): run
     # them beside "quadq" with --conf-file quadq=zoo_configs/quadq_tuned.yml to compare the paper's weights with them.
     "quadq-rewards-comfort": Entry("quadq", "QuadQ, front's comfort weights", conf_file="quadq_rewards_comfort.yml"),

@@ -28,6 +28,7 @@ from torch.nn import functional as F
 from torch.optim import optimizer as torch_optimizer
 
 from sb3_quadq.quadq.buffers import FlatDictNStepReplayBuffer, FlatDictReplayBuffer, flattens_to_one_array
+from sb3_quadq.quadq.mirror import BatchMirror
 from sb3_quadq.quadq.policies import (
     CnnPolicy,
     MlpPolicy,
@@ -206,6 +207,11 @@ class QuadQ(OffPolicyAlgorithm):
         that the greedy action changes little from one step to the next. A comfort lever: μ trained by the TD loss
         alone can settle on a high-gain PID whose action alternates from step to step (the ramp merge's speed-error
         rate holds the ego's last acceleration). 0 (default): the paper's loss
+    :param mirror_augmentation: replace each sampled transition by its left/right mirror image with probability 1/2
+        (:mod:`sb3_quadq.quadq.mirror`), so that every lane change also trains the changes to the other side. Needs an
+        env that is its own mirror image and says how (a ``mirror_map()`` method: ``LaneChange-v0`` and
+        ``LaneChangeJoint-v0`` on their straight three-lane road), Dict observations stored flat (the default replay
+        buffer) and no ``VecNormalize``. ``False`` (default): the paper's training
     :param stats_window_size: Window size for the rollout logging
     :param tensorboard_log: the log location for tensorboard (if None, no logging)
     :param policy_kwargs: additional arguments to be passed to the policy on creation (see ``QuadQPolicy``; among
@@ -225,6 +231,7 @@ class QuadQ(OffPolicyAlgorithm):
     policy: QuadQPolicy
     q_net: QuadraticQNetwork
     q_net_target: QuadraticQNetwork
+    _batch_mirror: BatchMirror | None = None  # set by learn() from the env (mirror_augmentation)
 
     def __init__(
         self,
@@ -251,6 +258,7 @@ class QuadQ(OffPolicyAlgorithm):
         loss: str = "mse",
         max_grad_norm: float | None = None,
         mu_smoothness_coef: float = 0.0,
+        mirror_augmentation: bool = False,
         stats_window_size: int = 100,
         tensorboard_log: str | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -264,6 +272,8 @@ class QuadQ(OffPolicyAlgorithm):
         self._check_arguments(gamma, tau, pretrain_steps, target_update_interval, loss, max_grad_norm, exploration_noise_std,
                               mu_smoothness_coef)  # fmt: skip
         self._check_exploration_schedule(exploration_noise_final_std, exploration_fraction, action_noise)
+        if not isinstance(mirror_augmentation, bool):
+            raise ValueError(f"mirror_augmentation must be True or False, got {mirror_augmentation!r}")
         _check_off_policy_arguments(policy, learning_rate, buffer_size, learning_starts, batch_size, train_freq,
                                     gradient_steps, n_steps)  # fmt: skip
         super().__init__(
@@ -302,6 +312,7 @@ class QuadQ(OffPolicyAlgorithm):
         self.loss = loss
         self.max_grad_norm = max_grad_norm
         self.mu_smoothness_coef = mu_smoothness_coef
+        self.mirror_augmentation = mirror_augmentation
         self.exploration_noise_std = exploration_noise_std
         self.exploration_noise_final_std = exploration_noise_final_std
         self.exploration_fraction = exploration_fraction
@@ -436,9 +447,28 @@ class QuadQ(OffPolicyAlgorithm):
             planned = self._planned_gradient_steps(total_timesteps)
             fraction = 0 if planned is None else int(AUTO_PRETRAIN_FRACTION * planned)
             self.pretrain_steps = min(PAPER_PRETRAIN_STEPS, fraction)
+        self._batch_mirror = self._make_batch_mirror() if self.mirror_augmentation else None
         # The first action of the call already has the std of the call's start (the previous call ended decayed).
         self._update_exploration_noise(1.0 - self.num_timesteps / total_timesteps if total_timesteps > 0 else 1.0)
         return total_timesteps, callback
+
+    def _make_batch_mirror(self) -> BatchMirror:
+        """The env's left/right mirror, applied to this model's replayed batches (``mirror_augmentation``)."""
+        assert self.env is not None
+        try:
+            mirror = self.env.env_method("mirror_map", indices=[0])[0]
+        except AttributeError:
+            spec = self.env.get_attr("spec", indices=[0])[0]
+            raise ValueError(
+                f"mirror_augmentation=True needs an env with a mirror_map() method (LaneChange-v0, LaneChangeJoint-v0), "
+                f"got {spec.id if spec is not None else self.env}"
+            ) from None
+        if not isinstance(self.replay_buffer, FlatDictReplayBuffer) or self._vec_normalize_env is not None:
+            raise ValueError(
+                "mirror_augmentation=True needs the default replay buffer of Dict observations (a FlatDictReplayBuffer) "
+                f"and no VecNormalize, got {type(self.replay_buffer).__name__} and {self._vec_normalize_env}"
+            )
+        return BatchMirror(mirror, self.replay_buffer.obs_shape, self.device)
 
     def td_target(self, replay_data: ReplayBufferSamples) -> th.Tensor:
         """
@@ -463,6 +493,8 @@ class QuadQ(OffPolicyAlgorithm):
         with flush_denormals():
             for _ in range(gradient_steps):
                 replay_data = self.replay_buffer.sample(batch_size, env=self._vec_normalize_env)  # type: ignore[union-attr]
+                if self._batch_mirror is not None:
+                    replay_data = self._batch_mirror(replay_data)
                 target = self.td_target(replay_data)
                 pretraining = self.pretraining
                 out = self.q_net(replay_data.observations, replay_data.actions, freeze_mu=pretraining)
@@ -604,7 +636,7 @@ class QuadQ(OffPolicyAlgorithm):
     def _excluded_save_params(self) -> list[str]:
         # The batch norm stats are views of the policy's buffers, rebuilt by _setup_model.
         return [*super()._excluded_save_params(), "q_net", "q_net_target", "_loss_fn", "batch_norm_stats",
-                "batch_norm_stats_target", "_q_net_parameters"]  # fmt: skip
+                "batch_norm_stats_target", "_q_net_parameters", "_batch_mirror"]  # fmt: skip
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         state_dicts = ["policy", "policy.optimizer"]
