@@ -7,6 +7,8 @@ import pytest
 import torch as th
 from gymnasium import spaces
 
+from sb3_quadq.envs.mirror import Mirror
+
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("MPLBACKEND", "Agg")
 th.set_num_threads(1)
@@ -52,6 +54,31 @@ class PointMassEnv(gym.Env):
         self.t += 1
         reward = -(self.x**2) - 0.1 * self.v**2 - 0.01 * acc**2
         return self._obs(), reward, False, self.t >= self.max_steps, {}
+
+
+class OneSidedPointMassEnv(PointMassEnv):
+    """
+    :class:`PointMassEnv` with a symmetric action box [-1, 1] and starts on one side only (``start``, default x in
+    [0.5, 2]): its own mirror image about x = 0 (every entry and the action change sign), for mirror augmentation.
+    """
+
+    def __init__(self, start: tuple[float, float] = (0.5, 2.0)):
+        super().__init__()
+        self.action_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
+        self.start = start
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.x = float(self.np_random.uniform(*self.start))
+        return self._obs(), {}
+
+    def mirror_map(self) -> Mirror:
+        sizes = {key: space.shape[0] for key, space in self.observation_space.spaces.items()}
+        return Mirror(
+            sources={key: np.arange(n) for key, n in sizes.items()},
+            signs={key: -np.ones(n, np.float32) for key, n in sizes.items()},
+            action_signs=-np.ones(1, np.float32),
+        )
 
 
 @pytest.fixture

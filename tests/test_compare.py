@@ -834,3 +834,10 @@ def test_code_commit_is_marked_by_changes_to_the_code_only(tmp_path):
         assert code_commit(tmp_path) == f"{head} (with uncommitted changes)"
         subprocess.run([*git, "checkout", "-q", path], check=True)
     assert code_commit(tmp_path) == head
+
+
+def test_mirror_entry():
+    """quadq-fast-mirror: quadq-fast's QuadQ with mirror augmentation on, nothing else changed."""
+    fast = _quadq_arguments("LaneChangeJoint-v0", "quadq-fast")
+    assert _quadq_arguments("LaneChangeJoint-v0", "quadq-fast-mirror") == {**fast, "mirror_augmentation": True}
+    assert not fast["mirror_augmentation"]
