@@ -1,8 +1,8 @@
 """Mirror augmentation of replayed transitions: each sampled transition is replaced by its mirror image with p = 1/2.
 
 On a task that is its own left/right mirror image (``sb3_quadq.envs.mirror``), (M s, M a, r, M s') is a transition of
-the task too, so every change to one side also trains the other side's states and actions, at the batch size and cost
-of training without it.
+the task too, so every change to one side also trains the other side's states and actions, at the same batch size
+(and with a few tensor operations more per gradient step).
 """
 
 from __future__ import annotations
