@@ -170,11 +170,20 @@ class RunFolder:
         path = self.path / env_id / "config.yml"
         return dict(yaml.load(path.read_text(), Loader=yaml.UnsafeLoader) or {}) if path.is_file() else {}
 
-    def changed_hyperparams(self, env_id: str, hyperparams: dict[str, Any]) -> list[str]:
-        """How ``hyperparams`` differ from those recorded (``KEY recorded -> given``); empty when none were recorded."""
+    def changed_hyperparams(
+        self, env_id: str, hyperparams: dict[str, Any], defaults: dict[str, Any] | None = None
+    ) -> list[str]:
+        """How ``hyperparams`` differ from those recorded (``KEY recorded -> given``); empty when none were recorded.
+
+        :param defaults: the algorithm's constructor defaults: a key the run did not record stands for its default (a
+            config that now sets an argument to its default asks for what the run trained with)
+        """
         recorded, unset = self.hyperparams(env_id), "(not set)"
         keys = sorted(set(recorded) | set(hyperparams)) if recorded else []
-        before, now = ({key: zoo_value(key, params.get(key, unset)) for key in keys} for params in (recorded, hyperparams))
+        recorded_or_default = {**(defaults or {}), **recorded}
+        before, now = (
+            {key: zoo_value(key, params.get(key, unset)) for key in keys} for params in (recorded_or_default, hyperparams)
+        )
         return [f"{key} {recorded.get(key, unset)!r} -> {hyperparams.get(key, unset)!r}"
                 for key in keys if before[key] != now[key]]  # fmt: skip
 

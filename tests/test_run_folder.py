@@ -74,3 +74,10 @@ def test_hyperparams_compared_as_the_zoo_passes_them(tmp_path):
     assert run.changed_hyperparams("RampMerge-v1", other) == [f"policy_kwargs {written!r} -> {other['policy_kwargs']!r}"]
     assert run.changed_hyperparams("RampMerge-v1", {**same, "policy_kwargs": "dict(twin_value="}) != []
     assert run.changed_hyperparams("RampMerge-v1", {**same, "batch_size": "256"}) != []  # only the zoo's evaluated keys
+    # A key the run did not record stands for the algorithm's default: set to it now, it asks for what the run had.
+    defaults = {"mirror_augmentation": False}
+    assert run.changed_hyperparams("RampMerge-v1", {**same, "mirror_augmentation": False}) != []
+    assert run.changed_hyperparams("RampMerge-v1", {**same, "mirror_augmentation": False}, defaults) == []
+    changed = run.changed_hyperparams("RampMerge-v1", {**same, "mirror_augmentation": True}, defaults)
+    assert changed == ["mirror_augmentation '(not set)' -> True"]
+    assert run.changed_hyperparams("RampMerge-v1", same, {"batch_size": 64}) == []  # recorded keys stay as recorded

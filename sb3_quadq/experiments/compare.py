@@ -48,6 +48,7 @@ from __future__ import annotations
 import argparse
 import concurrent.futures
 import dataclasses
+import inspect
 import json
 import os
 import shlex
@@ -59,12 +60,12 @@ from pathlib import Path
 from typing import Any
 
 import yaml
-from rl_zoo3.utils import StoreDict
+from rl_zoo3.utils import ALGOS, StoreDict
 
 from sb3_quadq.experiments import processes, report
 from sb3_quadq.experiments.matrix import ENTRIES, RUN_FILE, Entry, Run, code_commit, read_run_file, repository_config_path
 from sb3_quadq.run_folder import RunFolder
-from sb3_quadq.zoo import config_dir, default_config_file
+from sb3_quadq.zoo import config_dir, default_config_file, register
 
 __all__ = ["ENTRIES", "RUN_FILE", "Entry", "Run", "Settings", "code_commit", "main", "read_run_file"]
 
@@ -166,7 +167,16 @@ def changed_hyperparams(run: Run, out: Path, settings: Settings, run_folder: Run
     """How the hyperparameters recorded by a run differ from what ``settings`` give it now (``KEY recorded -> now``);
     ``run_folder``: the train.py folder to read them from, if not ``run``'s in ``out``."""
     run_folder = run.run_folder(out) if run_folder is None else run_folder
-    return [] if run_folder is None else run_folder.changed_hyperparams(run.env, expected_hyperparams(run, settings))
+    if run_folder is None:
+        return []
+    return run_folder.changed_hyperparams(run.env, expected_hyperparams(run, settings), algorithm_defaults(run.entry.algo))
+
+
+def algorithm_defaults(algo: str) -> dict[str, Any]:
+    """The constructor defaults of a zoo algorithm (``"quadq"``, ``"sac"``, ...)."""
+    register()
+    parameters = inspect.signature(ALGOS[algo]).parameters.values()
+    return {p.name: p.default for p in parameters if p.default is not inspect.Parameter.empty}
 
 
 def settings_of(run: Run, settings: dict[str, Any] | None) -> dict[str, Any] | None:
