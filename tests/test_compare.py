@@ -92,7 +92,7 @@ FAST_CONFIG = ROOT / "zoo_configs" / "quadq_fast.yml"
         ("quadq-fast-no-nstep", ["n_steps:1"]),
         ("quadq-fast-no-twin", None),  # the config's policy_kwargs, twin_value replaced: per env, below
         ("quadq-fast-1-gradient-step", ["gradient_steps:1"]),
-        ("quadq-fast-constant-noise", ["exploration_noise_final_std:None"]),
+        ("quadq-fast-constant-noise", ["exploration_noise_final_std:None", "mirror_augmentation:False"]),
         ("quadq-fast-noise-decay", ["exploration_noise_final_std:0.02"]),
         ("quadq-fast-smooth", ["mu_smoothness_coef:0.3"]),
         ("quadq-fast-sighted", ["policy_kwargs:'dict(twin_value=True)'"]),
@@ -134,7 +134,8 @@ def test_commands_of_the_fast_entry_and_its_ablations(tmp_path, name, params, en
                     "batch_size": 256, "tau": 1.0, "target_update_interval": 1000,
                     "policy_kwargs": "dict(twin_value=True)" if name.endswith("sighted") else
                     {"twin_value": False, **blind},
-                    "exploration_noise_final_std": 0.02 if name.endswith("decay") else None}  # fmt: skip
+                    "exploration_noise_final_std": 0.02 if name.endswith("decay") else None,
+                    "mirror_augmentation": False}  # fmt: skip
         assert eval(value) == expected[key]
     assert "mu_smoothness_coef" not in config  # the comfort option is added by quadq-fast-smooth, off in the config
     quadq = compare.train_command(compare.Run("quadq", env, 1), tmp_path, settings)
@@ -188,7 +189,8 @@ def test_lateral_weight_entries(tmp_path, weight):
     env = gym.make("LaneChangeJoint-v0", **env_kwargs).unwrapped
     assert env.config["reward_weights"] == {**LANE_CHANGE_JOINT_WEIGHTS, "lateral_deviation": weight}
     env.close()
-    assert set(compare.ENTRIES[entry].overrides) == {"env_kwargs"}  # quadq-fast's config otherwise
+    assert set(compare.ENTRIES[entry].overrides) == {"env_kwargs", "mirror_augmentation"}  # quadq-fast's config otherwise
+    assert not compare.ENTRIES[entry].overrides["mirror_augmentation"]  # as the pilot ran
     assert compare.ENTRIES[entry].config_name == compare.ENTRIES["quadq-fast"].config_name
 
 
@@ -198,7 +200,7 @@ def test_wide_entry(tmp_path, env):
     [256, 256], and the QuadQ that train.py builds from them has those layers."""
     policy_kwargs = _fast_entry_params(tmp_path, "quadq-fast-wide", env)["policy_kwargs"]
     assert policy_kwargs == {**eval(compare.config_entry(FAST_CONFIG, env)["policy_kwargs"]), "net_arch": [256, 256]}
-    assert not compare.ENTRIES["quadq-fast-wide"].overrides  # quadq-fast's config otherwise
+    assert compare.ENTRIES["quadq-fast-wide"].overrides == {"mirror_augmentation": False}  # as the pilot ran
     model = QuadQ("QuadQPolicy", gym.make(env), policy_kwargs=policy_kwargs, device="cpu")
     heads = model.policy.q_net.head_nets
     assert sum(len(net.out_dims) for net in heads) == len(model.policy.q_net.head_names) == 6  # m, two V, three PID
@@ -836,8 +838,13 @@ def test_code_commit_is_marked_by_changes_to_the_code_only(tmp_path):
     assert code_commit(tmp_path) == head
 
 
-def test_mirror_entry():
-    """quadq-fast-mirror: quadq-fast's QuadQ with mirror augmentation on, nothing else changed."""
+def test_mirror_entries():
+    """quadq-fast mirrors the replayed transitions on the joint lane change only (quadq-fast-mirror is quadq-fast there);
+    quadq-fast-no-mirror is quadq-fast without it; the pilots measured before it keep it off."""
     fast = _quadq_arguments("LaneChangeJoint-v0", "quadq-fast")
-    assert _quadq_arguments("LaneChangeJoint-v0", "quadq-fast-mirror") == {**fast, "mirror_augmentation": True}
-    assert not fast["mirror_augmentation"]
+    assert fast["mirror_augmentation"] and _quadq_arguments("LaneChangeJoint-v0", "quadq-fast-mirror") == fast
+    assert _quadq_arguments("LaneChangeJoint-v0", "quadq-fast-no-mirror") == {**fast, "mirror_augmentation": False}
+    for env in ("RampMergeJoint-v0", "LaneChange-v0", "RampMerge-v1"):
+        assert not _quadq_arguments(env, "quadq-fast")["mirror_augmentation"], env
+    for entry in ("quadq-fast-constant-noise", "quadq-fast-constant-noise-bound-2", "quadq-fast-wide"):
+        assert not _quadq_arguments("LaneChangeJoint-v0", entry)["mirror_augmentation"], entry

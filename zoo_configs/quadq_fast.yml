@@ -157,7 +157,10 @@ LaneChangeJoint-v0: &joint
   policy_kwargs: "dict(twin_value=True, pid_rate_mask=[1, 1, 0, 1], excluded_features={'observation': [1, 5, 37], 'control_error_rate': [2]})"
   exploration_noise_final_std: 0.02
   exploration_fraction: 0.5
+  # Each replayed transition mirrored left/right with p = 1/2 (README, "mirror_augmentation"; the merge has no mirror).
+  mirror_augmentation: True
 
 RampMergeJoint-v0:
-  <<: *joint  # the same settings; only what the heads read differs
+  <<: *joint  # the same settings; only what the heads read differs, and the merge is not its own mirror image
   policy_kwargs: "dict(twin_value=True, pid_rate_mask=[1, 1, 1, 0], excluded_features={'observation': [1, 12, 13], 'control_error_rate': [3]})"
+  mirror_augmentation: False

@@ -50,6 +50,9 @@ FAST = "quadq_fast.yml"
 HARD_TARGET = {"tau": 1.0, "target_update_interval": 1000}
 #: quadq_fast.yml's RampMerge-v1 entry before its Polyak targets and 10-step returns (a hard copy, 3-step returns).
 BEFORE_POLYAK = {**HARD_TARGET, "n_steps": 3}
+#: The joint lane change's pilots of issue 17 ran before quadq-fast mirrored its replayed transitions there
+#: (mirror_augmentation): their entries keep the setting they were measured with.
+NO_MIRROR = {"mirror_augmentation": False}
 #: The config's policy_kwargs before the fifth option (heads that read a_{t-1}).
 SIGHTED = {"policy_kwargs": "dict(twin_value=True)"}
 
@@ -67,8 +70,9 @@ ENTRIES = {
     ),
     # The noise schedule is per task in quadq_fast.yml (decay on the merge, constant on the lane change): each of these
     # two is quadq-fast itself on the task whose config already has its schedule.
+    # (On the joint lane change without mirror augmentation, as it was measured there before the entry had it.)
     "quadq-fast-constant-noise": Entry(
-        "quadq", "QuadQ-fast, constant noise", overrides={"exploration_noise_final_std": None}, conf_file=FAST
+        "quadq", "QuadQ-fast, constant noise", overrides={"exploration_noise_final_std": None, **NO_MIRROR}, conf_file=FAST
     ),
     "quadq-fast-noise-decay": Entry(
         "quadq", "QuadQ-fast, noise decay", overrides={"exploration_noise_final_std": 0.02}, conf_file=FAST
@@ -105,27 +109,31 @@ ENTRIES = {
     **{
         f"quadq-fast-lateral-{weight}": Entry(
             "quadq", f"QuadQ-fast, w_s2 {weight}", conf_file=FAST,
-            overrides={"env_kwargs": {"config": {"reward_weights": {"lateral_deviation": weight}}}},
+            overrides={"env_kwargs": {"config": {"reward_weights": {"lateral_deviation": weight}}}, **NO_MIRROR},
         )
         for weight in (0.15, 0.25)
     },
     # The baselines' hidden layers ([256, 256]) for every head instead of the paper's [64, 64], a pilot of issue 17 on the
     # joint tasks, whose 2-D action gives M three entries and the PID network four error channels.
     "quadq-fast-wide": Entry(
-        "quadq", "QuadQ-fast, heads [256, 256]", policy_kwargs={"net_arch": [256, 256]}, conf_file=FAST
+        "quadq", "QuadQ-fast, heads [256, 256]", overrides=NO_MIRROR, policy_kwargs={"net_arch": [256, 256]}, conf_file=FAST
     ),
     # Constant noise with the μ heads' raw outputs kept within ±2 instead of ±5 (a_max and β_sen ≳ 0.12, where their
     # gradients live), a pilot of issue 17: on the joint lane change, the changes to one side fail where the yaw PID's
     # β_sen or a_max has sunk to ~0.01. Seed 0 ended at 76 % with its right changes at 50 %; not adopted (docs/results/
     # README.md, "The joint lane change with constant noise").
     "quadq-fast-constant-noise-bound-2": Entry(
-        "quadq", "QuadQ-fast, constant noise, μ bound 2", overrides={"exploration_noise_final_std": None},
+        "quadq", "QuadQ-fast, constant noise, μ bound 2", overrides={"exploration_noise_final_std": None, **NO_MIRROR},
         policy_kwargs={"mu_preactivation_bound": 2.0}, conf_file=FAST,
     ),
-    # Each replayed transition mirrored left/right with p = 1/2 (QuadQ's mirror_augmentation), a pilot of issue 17 on the
-    # joint lane change, whose failing seeds fail the changes to one side only.
+    # Each replayed transition mirrored left/right with p = 1/2 (QuadQ's mirror_augmentation): first a pilot of issue 17
+    # on the joint lane change, whose failing seeds failed the changes to one side only, then part of its quadq-fast
+    # entry (there quadq-fast-mirror is quadq-fast, and quadq-fast-no-mirror the entry before).
     "quadq-fast-mirror": Entry(
         "quadq", "QuadQ-fast, mirror augmentation", overrides={"mirror_augmentation": True}, conf_file=FAST
+    ),
+    "quadq-fast-no-mirror": Entry(
+        "quadq", "QuadQ-fast, no mirror augmentation", overrides={"mirror_augmentation": False}, conf_file=FAST
     ),
     # quadq_tuned.yml's settings with reward weights from the tuning study's Pareto front (docs/results/tuning): run
     # them beside "quadq" with --conf-file quadq=zoo_configs/quadq_tuned.yml to compare the paper's weights with them.
