@@ -128,7 +128,7 @@ RampMerge-v1:
 # returns, Polyak targets, 2 gradient steps, the noise decay) and the blind heads carried over axis by axis: no head
 # reads a_{t-1} of either axis (long_acc, yaw_acceleration, acceleration), nor the rate of the speed-error channel
 # that feeds a_lg (that rate is the last a_lg itself), whose derivative term eq. 6 drops too. Measured at 200k steps,
-# 12 x 100 checkpoints (docs/results/joint_fast, joint_merge_lr_5e-4); neither meets issue 17's >= 90 % yet:
+# 12 x 100 checkpoints (docs/results/joint_fast, joint_merge_lr_5e-4); first, without the mirror below:
 #   LaneChangeJoint-v0, seeds 0-2: last checkpoint 81, 63, 74 % (best 87, 63, 74 %), 0 % collisions, the rest
 #     timeouts (the change does not settle laterally in time); quadq_tuned.yml gave 43 % on seed 0, with twin V,
 #     3-step returns and Polyak targets 73 %.
@@ -140,6 +140,10 @@ RampMerge-v1:
 #     constant noise (lane seeds 0-2 56, 92, 78 %, pooled 75 % against 73 %; merge seed 0 72 %), constant noise with
 #     mu_preactivation_bound 2 (lane seed 0 76 %). The lane change's failures are changes to one side, set in the first
 #     17k steps (docs/results/README.md, "The joint lane change with constant noise").
+#   Then mirror augmentation on the lane change (mirror_augmentation below; docs/results/joint_mirror, code cd2867b):
+#     last checkpoint 99, 97, 97 % (98 % [96, 99] pooled, 0 % collisions, 90 % first at 50k, 50k, 66.7k), both sides
+#     alike (left 140 of 142, right 137 of 141 changes), RMS jerk 3.98 against 5.52 m/s^3; compare's
+#     quadq-fast-no-mirror is the entry before it. So the lane change meets issue 17's target; the merge does not yet.
 LaneChangeJoint-v0: &joint
   n_timesteps: 200000
   policy: 'QuadQPolicy'
