@@ -28,6 +28,7 @@ from sb3_quadq.envs.rewards import (
 from sb3_quadq.experiments.task_validity import SCENARIO_SEED
 from sb3_quadq.quadq import QuadQ, QuadQPolicy
 from sb3_quadq.quadq.policies import pid_action as pid_action_fn
+from sb3_quadq.run_folder import RunFolder
 
 JOINT_IDS = ["LaneChangeJoint-v0", "RampMergeJoint-v0"]
 # [yaw acceleration, acceleration] bounds: the lane change's and the merge's.
@@ -329,7 +330,7 @@ def test_joint_classes_extend_the_single_direction_tasks():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(("algo", "conf"), [("quadq", "quadq_tuned.yml"), ("sac", "sac.yml")])
+@pytest.mark.parametrize(("algo", "conf"), [("quadq", "quadq_tuned.yml"), ("quadq", "quadq_fast.yml"), ("sac", "sac.yml")])
 @pytest.mark.parametrize("env_id", JOINT_IDS)
 def test_train_py_on_joint_task(tmp_path, algo, conf, env_id):
     """The committed zoo configs train on the joint tasks through train.py; the run folder has both axes' metrics and
@@ -346,3 +347,5 @@ def test_train_py_on_joint_task(tmp_path, algo, conf, env_id):
     assert len(metrics) == 4 and {"rms_jerk_lateral", "rms_jerk_longitudinal", "min_gap", "min_ttc"} <= set(metrics)
     assert (folder / "fig6_first_last.png").stat().st_size > 10_000
     assert plots.task_figure(env_id).height > 4.2  # two plots per panel
+    if conf == "quadq_fast.yml":  # the lane change mirrors its replayed transitions, the merge has no mirror image
+        assert RunFolder(folder).hyperparams(env_id)["mirror_augmentation"] == (env_id == "LaneChangeJoint-v0")
