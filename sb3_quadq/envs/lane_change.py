@@ -51,7 +51,7 @@ from highway_env.road.road import RoadNetwork
 
 from sb3_quadq.envs.base import DrivingTaskEnv
 from sb3_quadq.envs.config import Key, weights_key
-from sb3_quadq.envs.mirror import Mirror, named_mirror
+from sb3_quadq.envs.mirror import Mirror, named_mirror, signs_negating
 from sb3_quadq.envs.observation import VEHICLE_FEATURES, vehicle_slot
 from sb3_quadq.envs.rewards import LANE_CHANGE_WEIGHTS, lane_change_reward
 from sb3_quadq.envs.road import FastRoad, LaneChain
@@ -188,12 +188,11 @@ class LaneChangeEnv(DrivingTaskEnv):
             )
         sources, signs = named_mirror([name for name, _, _ in self.FEATURES], self.MIRROR_NEGATED_FEATURES)
         channels = len(self.CONTROL_ERROR_CHANNELS)
-        channel_signs = np.array([-1.0 if i in self.MIRROR_NEGATED_CHANNELS else 1.0 for i in range(channels)], np.float32)
-        actions = self.action_space.shape[0]
+        channel_signs = signs_negating(channels, self.MIRROR_NEGATED_CHANNELS)
         return Mirror(
             sources={"observation": sources, "control_error": np.arange(channels), "control_error_rate": np.arange(channels)},
             signs={"observation": signs, "control_error": channel_signs, "control_error_rate": channel_signs},
-            action_signs=np.array([-1.0 if i in self.MIRROR_NEGATED_ACTIONS else 1.0 for i in range(actions)], np.float32),
+            action_signs=signs_negating(self.action_space.shape[0], self.MIRROR_NEGATED_ACTIONS),
         )
 
     def _make_action_type(self) -> YawAccelerationAction:

@@ -65,3 +65,8 @@ def named_mirror(names: list[str] | tuple[str, ...], negated: set[str]) -> tuple
         sources.append(index[partner])
     signs = np.array([-1.0 if name in negated else 1.0 for name in names], dtype=np.float32)
     return np.array(sources), signs
+
+
+def signs_negating(size: int, negated: tuple[int, ...]) -> np.ndarray:
+    """±1 for ``size`` entries, −1 at the indices in ``negated``."""
+    return np.array([-1.0 if i in negated else 1.0 for i in range(size)], dtype=np.float32)
