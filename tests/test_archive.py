@@ -238,3 +238,17 @@ def test_a_run_given_another_config_by_conf_file_is_filed_under_that_configs_ent
     assert moved["settings"]["conf_files"] == {"quadq_tuned": "/elsewhere/zoo_configs/quadq_tuned.yml"}
     assert compare.is_finished(compare.Run("quadq-tuned", "RampMerge-v1", 3), dest,
                                compare.Settings(200, 2, 3, {"quadq_tuned": tuned}, []))  # fmt: skip
+
+
+def test_a_refiled_run_is_no_longer_planned_under_its_old_entry(tmp_path):
+    """The report's matrix is the last invocation's runs less those filed under another entry since: a folder whose
+    runs moved with ``archive --as`` shows no 0/N row for the entry they ran as."""
+    names = ("quadq-fast/RampMerge-v1/seed0", "quadq-fast-no-nstep/RampMerge-v1/seed0", "td3/RampMerge-v1/seed0")
+    old, moved, other = (compare.Run.parse(name) for name in names)
+    (tmp_path / "invocations.jsonl").write_text(json.dumps({"command": "x", "runs": [str(old), str(other)]}) + "\n")
+    assert report.planned_runs(tmp_path) == [old, other]
+    origin = {"run": str(old), "filed_from": {"run": "quadq-fast-sighted/RampMerge-v1/seed0"}}
+    moved.log_folder(tmp_path).mkdir(parents=True)
+    compare.write_run_file(moved.log_folder(tmp_path), {"run": str(moved), "status": "done", "filed_from": origin})
+    assert report.refiled_runs(tmp_path) == {str(old), "quadq-fast-sighted/RampMerge-v1/seed0"}
+    assert report.planned_runs(tmp_path) == [other]

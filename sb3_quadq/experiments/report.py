@@ -78,10 +78,22 @@ def read_invocations(path: Path) -> list[dict[str, Any]]:
 
 
 def planned_runs(out: Path) -> list[Run]:
-    """The matrix of the last ``compare`` invocation on ``out`` (runs not started yet included), from its record."""
+    """The matrix of the last ``compare`` invocation on ``out`` (runs not started yet included), from its record; a run
+    filed under another entry since (``archive --as``) is planned no more."""
     invocations = read_invocations(out / "invocations.jsonl")
-    runs = invocations[-1].get("runs", []) if invocations else []
-    return [run for run in map(Run.parse, runs) if run.name in ENTRIES]
+    runs = set(invocations[-1].get("runs", []) if invocations else []) - refiled_runs(out)
+    return [run for run in map(Run.parse, sorted(runs)) if run.name in ENTRIES]
+
+
+def refiled_runs(out: Path) -> set[str]:
+    """The runs that the runs in ``out`` were filed from (``run.json``'s ``filed_from`` chain)."""
+    names = set()
+    for run in discover_runs(out):
+        origin = read_run_file(run, out).get("filed_from")
+        while origin:
+            names.add(origin["run"])
+            origin = origin.get("filed_from")
+    return names
 
 
 def collect(out: Path) -> tuple[pd.DataFrame, pd.DataFrame, dict[Run, pd.DataFrame]]:
