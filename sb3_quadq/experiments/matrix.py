@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from sb3_quadq.envs.ramp_merge import FAILURES as MERGE_FAILURES
 from sb3_quadq.run_folder import RunFolder
 
 RUN_FILE = "run.json"
@@ -113,6 +114,13 @@ ENTRIES = {
         )
         for weight in (0.15, 0.25)
     },
+    # Every failure of the joint merge at -300 instead of -100 (offroad -200), a pilot of issue 17: a scripted PD with
+    # its longitudinal gains at 0.25x fails 14 % (merge_failed 10 %, as QuadQ-fast's runs) and returns only 15 points
+    # below the best gains' 100 %; at -300 the gap is 43 (docs/results/README.md, "The joint merge's failure penalties").
+    "quadq-fast-penalty-300": Entry(
+        "quadq", "QuadQ-fast, failure penalties −300", conf_file=FAST,
+        overrides={"env_kwargs": {"config": {f"{reason}_penalty": -300.0 for reason in (*MERGE_FAILURES, "offroad")}}},
+    ),
     # The baselines' hidden layers ([256, 256]) for every head instead of the paper's [64, 64], a pilot of issue 17 on the
     # joint tasks, whose 2-D action gives M three entries and the PID network four error channels.
     "quadq-fast-wide": Entry(
