@@ -16,7 +16,7 @@ from stable_baselines3.common.utils import ConstantSchedule
 import sb3_quadq  # noqa: F401  (registers the envs)
 from sb3_quadq import plots
 from sb3_quadq.envs import METRIC_KEYS, LaneChangeJointEnv, RampMergeJointEnv
-from sb3_quadq.envs.reference_policies import PD_GAINS, ReferencePolicy, pd_action
+from sb3_quadq.envs.reference_policies import PD_GAINS, ReferencePolicy, pd_action, scaled_gains
 from sb3_quadq.envs.rewards import (
     LANE_CHANGE_JOINT_WEIGHTS,
     RAMP_MERGE_JOINT_WEIGHTS,
@@ -25,7 +25,8 @@ from sb3_quadq.envs.rewards import (
     ramp_merge_joint_reward,
     ramp_merge_reward,
 )
-from sb3_quadq.experiments.task_validity import SCENARIO_SEED
+from sb3_quadq.experiments import task_validity
+from sb3_quadq.experiments.task_validity import SCENARIO_SEED, evaluate_reference_policies
 from sb3_quadq.quadq import QuadQ, QuadQPolicy
 from sb3_quadq.quadq.policies import pid_action as pid_action_fn
 from sb3_quadq.run_folder import RunFolder
@@ -131,6 +132,43 @@ def test_single_axis_references_zero_the_other_axis():
     np.testing.assert_allclose(acc, [[0.0, np.clip(both[0, 1], -4.5, 2.5)]])
     with pytest.raises(ValueError, match="joint tasks"):
         ReferencePolicy("pd_yaw_only", gym.make("RampMerge-v1"))
+
+
+def test_pd_gain_scale_scales_each_action_of_the_pd():
+    env = gym.make("RampMergeJoint-v0")
+    obs, _ = env.reset(seed=0)
+    batch = {k: v[None] for k, v in obs.items()}
+    tuned = pd_action(batch, PD_GAINS[RampMergeJointEnv])
+    scaled = pd_action(batch, scaled_gains(PD_GAINS[RampMergeJointEnv], (2.0, 0.25)))
+    np.testing.assert_allclose(scaled, tuned * [[2.0, 0.25]], rtol=1e-6)
+    policy = ReferencePolicy("pd", env, gain_scale=(1.0, 0.25))
+    np.testing.assert_allclose(policy.predict(batch)[0], np.clip(tuned * [[1.0, 0.25]], [-1, -4.5], [1, 2.5]), rtol=1e-6)
+    for bad in ((1.0,), (1.0, 0.0), (1.0, -2.0), (1.0, float("nan"))):
+        with pytest.raises(ValueError, match="gain_scale must be 2 finite factor"):
+            ReferencePolicy("pd", env, gain_scale=bad)
+    with pytest.raises(ValueError, match="applies to the PD controllers"):
+        ReferencePolicy("zero", env, gain_scale=(1.0, 1.0))
+
+
+def test_task_validity_scans_pd_gains_under_an_env_config(capsys):
+    config = {f"{reason}_penalty": -300.0 for reason in ("merge_failed", "missed_gap", "unsafe_merge", "forced_braking")}
+    episodes = evaluate_reference_policies("RampMergeJoint-v0", 3, ["zero", "pd"], env_kwargs={"config": config},
+                                           gain_scales=[(1.0, 0.05)])  # fmt: skip
+    assert list(episodes["policy"].unique()) == ["zero", "pd", "pd x(1, 0.05)"]  # the zero action is not scaled
+    lazy = episodes[episodes["policy"] == "pd x(1, 0.05)"]
+    failed = lazy[lazy["termination_reason"].isin([key.removesuffix("_penalty") for key in config])]
+    assert len(failed) >= 1 and (failed["return"] < -300).all()  # a 20th of the speed gains fails; at -300 (the config)
+    assert lazy["mean_abs_long_acc"].mean() < 0.5 * episodes[episodes["policy"] == "pd"]["mean_abs_long_acc"].mean()
+    task_validity.main(["--env", "RampMergeJoint-v0", "--policies", "pd", "--episodes", "2", "--gain-scale", "1", "0.5",
+                        "--config", '{"merge_failed_penalty": -300}'])  # fmt: skip
+    out = capsys.readouterr().out
+    assert "| pd x(1, 0.5) |" in out and "completion time p50 [s]" in out and "merge_failed_penalty" in out
+    for argv, message in ((["--gain-scale", "1"], "--gain-scale takes 2 factor"),
+                          (["--gain-scale", "1", "0"], "--gain-scale takes 2 factor"),
+                          (["--config", "[1]"], "--config must be a JSON object")):  # fmt: skip
+        with pytest.raises(SystemExit):
+            task_validity.main(["--env", "RampMergeJoint-v0", "--episodes", "1", *argv])
+        assert message in capsys.readouterr().err
 
 
 def test_lane_change_joint_control_error_and_reward():

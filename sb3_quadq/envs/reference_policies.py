@@ -18,6 +18,7 @@ The PD is computed element by element (no matrix products), so its actions do no
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -69,6 +70,16 @@ def pd_action(obs: dict[str, np.ndarray], gains: Gains) -> np.ndarray:
     return np.stack(actions, axis=-1).astype(np.float32)
 
 
+def scaled_gains(gains: Gains | None, scale: Sequence[float], name: str = "pd") -> Gains:
+    """``gains`` with action j's row multiplied by ``scale[j]``."""
+    if gains is None:
+        raise ValueError(f"gain_scale applies to the PD controllers, not to {name!r}")
+    scale = [float(factor) for factor in scale]
+    if len(scale) != len(gains) or not all(np.isfinite(factor) and factor > 0 for factor in scale):
+        raise ValueError(f"gain_scale must be {len(gains)} finite factor(s) > 0, one per action, got {scale}")
+    return tuple(tuple((factor * kp, factor * kd) for kp, kd in row) for factor, row in zip(scale, gains, strict=True))
+
+
 class ReferencePolicy:
     """One of :data:`REFERENCE_POLICIES` for an env, with SB3's ``predict`` interface (physical actions).
 
@@ -76,9 +87,12 @@ class ReferencePolicy:
     :param env: the env it drives (for the action box and the PD gains)
     :param noise_std: standard deviation of ``pd_noise``'s Gaussian noise, in the action's units
     :param seed: seed of ``random`` and ``pd_noise``
+    :param gain_scale: the PD's gains multiplied per action (one factor > 0 per action; ``None``: the gains as tuned),
+        to map the return and the endings around the tuned controller (docs/environments.md, the joint merge)
     """
 
-    def __init__(self, name: str, env: Any, noise_std: float = 1.0, seed: int = 0) -> None:
+    def __init__(self, name: str, env: Any, noise_std: float = 1.0, seed: int = 0,
+                 gain_scale: Sequence[float] | None = None) -> None:  # fmt: skip
         if name not in JOINT_REFERENCE_POLICIES:
             raise ValueError(f"Unknown reference policy {name!r}; allowed: {list(JOINT_REFERENCE_POLICIES)}")
         if not isinstance(env.action_space, spaces.Box) or len(env.action_space.shape) != 1:
@@ -89,6 +103,8 @@ class ReferencePolicy:
         self.name = name
         self.low, self.high = env.action_space.low.astype(np.float32), env.action_space.high.astype(np.float32)
         self.gains = pd_gains(env) if name.startswith("pd") else None
+        if gain_scale is not None:
+            self.gains = scaled_gains(self.gains, gain_scale, name)
         self.noise_std = noise_std
         self.rng = np.random.default_rng(seed)
 
