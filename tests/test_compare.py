@@ -20,6 +20,7 @@ import yaml
 from chromium_check import check_in_chromium
 
 from sb3_quadq import QuadQ
+from sb3_quadq.envs.ramp_merge import FAILURES as MERGE_FAILURES
 from sb3_quadq.envs.rewards import LANE_CHANGE_JOINT_WEIGHTS
 from sb3_quadq.experiments import compare, processes, report
 from sb3_quadq.experiments.matrix import HARD_TARGET, code_commit
@@ -192,6 +193,23 @@ def test_lateral_weight_entries(tmp_path, weight):
     assert set(compare.ENTRIES[entry].overrides) == {"env_kwargs", "mirror_augmentation"}  # quadq-fast's config otherwise
     assert not compare.ENTRIES[entry].overrides["mirror_augmentation"]  # as the pilot ran
     assert compare.ENTRIES[entry].config_name == compare.ENTRIES["quadq-fast"].config_name
+
+
+def test_penalty_entry(tmp_path):
+    """quadq-fast-penalty-300: the joint merge with every failure ending at -300 (the env's <reason>_penalty keys) and
+    quadq-fast's QuadQ otherwise; an episode that fails returns below -300."""
+    env_kwargs = _fast_entry_params(tmp_path, "quadq-fast-penalty-300", "RampMergeJoint-v0")["env_kwargs"]
+    env = gym.make("RampMergeJoint-v0", **env_kwargs)
+    penalties = {key: value for key, value in env.unwrapped.config.items() if key.endswith("_penalty")}
+    assert penalties == {**{f"{reason}_penalty": -300.0 for reason in (*MERGE_FAILURES, "offroad")}, "timeout_penalty": -50.0}
+    assert set(compare.ENTRIES["quadq-fast-penalty-300"].overrides) == {"env_kwargs"}
+    env.reset(seed=0)
+    total, terminated, truncated = 0.0, False, False
+    while not (terminated or truncated):  # the zero action leaves the ramp at its curve
+        _, reward, terminated, truncated, info = env.step(np.zeros(2, dtype=np.float32))
+        total += reward
+    assert info["termination_reason"] == "offroad" and total < -300
+    env.close()
 
 
 @pytest.mark.parametrize("env", ["LaneChangeJoint-v0", "RampMergeJoint-v0"])
