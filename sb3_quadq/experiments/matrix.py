@@ -116,7 +116,8 @@ ENTRIES = {
     },
     # Every failure of the joint merge at -300 instead of -100 (offroad -200), a pilot of issue 17: a scripted PD with
     # its longitudinal gains at 0.25x fails 14 % (merge_failed 10 %, as QuadQ-fast's runs) and returns only 15 points
-    # below the best gains' 100 %; at -300 the gap is 43 (docs/results/README.md, "The joint merge's failure penalties").
+    # below the best gains' 100 %; at -300 the gap is 43. Stopped at 66.7k no better than at -100: the failures are
+    # lateral (docs/environments.md, "The joint merge: how far the return's optimum is from the failures").
     "quadq-fast-penalty-300": Entry(
         "quadq", "QuadQ-fast, failure penalties −300", conf_file=FAST,
         overrides={"env_kwargs": {"config": {f"{reason}_penalty": -300.0 for reason in (*MERGE_FAILURES, "offroad")}}},
