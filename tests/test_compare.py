@@ -21,7 +21,7 @@ from chromium_check import check_in_chromium
 
 from sb3_quadq import QuadQ
 from sb3_quadq.envs.ramp_merge import FAILURES as MERGE_FAILURES
-from sb3_quadq.envs.rewards import LANE_CHANGE_JOINT_WEIGHTS
+from sb3_quadq.envs.rewards import LANE_CHANGE_JOINT_WEIGHTS, RAMP_MERGE_JOINT_WEIGHTS
 from sb3_quadq.experiments import compare, processes, report
 from sb3_quadq.experiments.matrix import HARD_TARGET, code_commit
 from sb3_quadq.run_folder import read_state
@@ -195,14 +195,18 @@ def test_lateral_weight_entries(tmp_path, weight):
     assert compare.ENTRIES[entry].config_name == compare.ENTRIES["quadq-fast"].config_name
 
 
-def test_penalty_entry(tmp_path):
-    """quadq-fast-penalty-300: the joint merge with every failure ending at -300 (the env's <reason>_penalty keys) and
-    quadq-fast's QuadQ otherwise; an episode that fails returns below -300."""
-    env_kwargs = _fast_entry_params(tmp_path, "quadq-fast-penalty-300", "RampMergeJoint-v0")["env_kwargs"]
+@pytest.mark.parametrize(
+    "entry, lateral_weight", [("quadq-fast-penalty-300", 0.05), ("quadq-fast-lateral-0.25-penalty-300", 0.25)]
+)
+def test_penalty_entries(tmp_path, entry, lateral_weight):
+    """quadq-fast-penalty-300 (and with w_s2 0.25): the joint merge with every failure ending at -300 (the env's
+    <reason>_penalty keys) and quadq-fast's QuadQ otherwise; an episode that fails returns below -300."""
+    env_kwargs = _fast_entry_params(tmp_path, entry, "RampMergeJoint-v0")["env_kwargs"]
     env = gym.make("RampMergeJoint-v0", **env_kwargs)
     penalties = {key: value for key, value in env.unwrapped.config.items() if key.endswith("_penalty")}
     assert penalties == {**{f"{reason}_penalty": -300.0 for reason in (*MERGE_FAILURES, "offroad")}, "timeout_penalty": -50.0}
-    assert set(compare.ENTRIES["quadq-fast-penalty-300"].overrides) == {"env_kwargs"}
+    assert env.unwrapped.config["reward_weights"] == {**RAMP_MERGE_JOINT_WEIGHTS, "lateral_deviation": lateral_weight}
+    assert set(compare.ENTRIES[entry].overrides) == {"env_kwargs"}
     env.reset(seed=0)
     total, terminated, truncated = 0.0, False, False
     while not (terminated or truncated):  # the zero action leaves the ramp at its curve

@@ -24,7 +24,8 @@ change, which has neither, they are quadq-fast); ``quadq-fast-batch-256`` is a l
 as they were measured on the merge before its Polyak targets and 10-step returns. ``quadq-fast-lateral-0.15`` and
 ``quadq-fast-lateral-0.25`` train and test with the reward's lateral-deviation weight w_s2 raised from Table 1's 0.05
 (the env's ``reward_weights``; a pilot on ``LaneChangeJoint-v0``). ``quadq-fast-penalty-300`` trains and tests
-``RampMergeJoint-v0`` with every failure ending at -300 instead of -100 (offroad -200).
+``RampMergeJoint-v0`` with every failure ending at -300 instead of -100 (offroad -200), and
+``quadq-fast-lateral-0.25-penalty-300`` with w_s2 0.25 as well.
 ``ddpg-gamma-0.99``, ``td3-gamma-0.99`` and ``sac-gamma-0.99`` are the baselines' committed configs at QuadQ's
 discount, γ = 0.99 (their lane-change and ramp-merge configs have 0.95; the joint tasks' already 0.99).
 

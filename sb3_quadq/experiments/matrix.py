@@ -54,6 +54,8 @@ BEFORE_POLYAK = {**HARD_TARGET, "n_steps": 3}
 #: The joint lane change's pilots of issue 17 ran before quadq-fast mirrored its replayed transitions there
 #: (mirror_augmentation): their entries keep the setting they were measured with.
 NO_MIRROR = {"mirror_augmentation": False}
+#: Every failure of the joint merge (offroad included) at -300 instead of -100 (-200).
+PENALTIES_300 = {f"{reason}_penalty": -300.0 for reason in (*MERGE_FAILURES, "offroad")}
 #: The config's policy_kwargs before the fifth option (heads that read a_{t-1}).
 SIGHTED = {"policy_kwargs": "dict(twin_value=True)"}
 
@@ -120,7 +122,13 @@ ENTRIES = {
     # lateral (docs/environments.md, "The joint merge: how far the return's optimum is from the failures").
     "quadq-fast-penalty-300": Entry(
         "quadq", "QuadQ-fast, failure penalties −300", conf_file=FAST,
-        overrides={"env_kwargs": {"config": {f"{reason}_penalty": -300.0 for reason in (*MERGE_FAILURES, "offroad")}}},
+        overrides={"env_kwargs": {"config": PENALTIES_300}},
+    ),
+    # Both: w_s2 0.25 took the merge_failed endings away (settled merges) and left forced_braking (merging slower than
+    # the traffic); at -300 a forced braking costs more than the lateral deviation of waiting for the speed.
+    "quadq-fast-lateral-0.25-penalty-300": Entry(
+        "quadq", "QuadQ-fast, w_s2 0.25, failure penalties −300", conf_file=FAST,
+        overrides={"env_kwargs": {"config": {"reward_weights": {"lateral_deviation": 0.25}, **PENALTIES_300}}},
     ),
     # The baselines' hidden layers ([256, 256]) for every head instead of the paper's [64, 64], a pilot of issue 17 on the
     # joint tasks, whose 2-D action gives M three entries and the PID network four error channels.
