@@ -48,12 +48,16 @@ def test_validity_table_columns_are_the_failures_that_occurred():
     """One column per failure reason seen in any policy's episodes, 0 % where that policy had none."""
     reasons = {"zero": ["success", "forced_braking", "missed_gap", "forced_braking"], "pd": ["success"] * 3 + ["unsafe_merge"]}
     episodes = pd.DataFrame([{"policy": name, "termination_reason": reason, "is_success": float(reason == "success"),
-                              "crashed": 0.0, "min_ttc": np.inf, "min_gap": 30.0, "return": -100.0}
+                              "crashed": 0.0, "min_ttc": np.inf, "min_gap": 30.0, "return": -100.0,
+                              "mean_abs_long_acc": 1.0 + (name == "pd"),
+                              "completion_time": 11.0 if reason == "success" else np.nan}
                              for name, rows in reasons.items() for reason in rows])  # fmt: skip
     lines = validity_table(episodes).splitlines()
     assert lines[0].startswith("| policy | success | collisions | forced_braking | missed_gap | unsafe_merge | min TTC")
     assert lines[2].startswith("| zero | 25 % | 0 % | 50 % | 25 % | 0 % |")
     assert lines[3].startswith("| pd | 75 % | 0 % | 0 % | 0 % | 25 % |")
+    assert lines[0].endswith("| return | mean abs. long. acc. [m/s²] | completion time p50 [s] |")
+    assert lines[2].endswith("| 1.00 | 11.0 |") and lines[3].endswith("| 2.00 | 11.0 |")  # the successes' median
 
 
 def test_every_failure_ends_the_episode_with_its_reason_and_penalty():
