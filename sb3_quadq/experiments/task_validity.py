@@ -27,7 +27,13 @@ import numpy as np
 import pandas as pd
 
 import sb3_quadq  # noqa: F401  (registers the envs)
-from sb3_quadq.envs.reference_policies import JOINT_REFERENCE_POLICIES, REFERENCE_POLICIES, ReferencePolicy
+from sb3_quadq.envs.reference_policies import (
+    JOINT_REFERENCE_POLICIES,
+    REFERENCE_POLICIES,
+    ReferencePolicy,
+    pd_gains,
+    scaled_gains,
+)
 from sb3_quadq.evaluation import SCENARIO_SEED, run_test_episodes
 from sb3_quadq.experiments.results import commanded_cell, ending_shares, markdown
 from sb3_quadq.run_folder import commanded_success
@@ -113,11 +119,14 @@ def main(argv: Sequence[str] | None = None) -> None:
         parser.error(f"--config must be a JSON object, got {args.config!r}")
     start = time.time()
     env_kwargs = {"config": args.config}
-    n_actions = gym.make(args.env, **env_kwargs).action_space.shape[0]
+    env = gym.make(args.env, **env_kwargs)
+    n_actions = env.action_space.shape[0]
     policies = args.policies or (JOINT_REFERENCE_POLICIES if n_actions == 2 else REFERENCE_POLICIES)
     for scale in args.gain_scale:
-        if len(scale) != n_actions or min(scale) <= 0:
-            parser.error(f"--gain-scale takes {n_actions} factor(s) > 0 for {args.env}, got {scale}")
+        try:  # ReferencePolicy's own check, before any episode runs
+            scaled_gains(pd_gains(env), scale)
+        except ValueError:
+            parser.error(f"--gain-scale takes {n_actions} factor(s) > 0 (finite) for {args.env}, got {scale}")
     episodes = evaluate_reference_policies(args.env, args.episodes, policies, args.noise_std, env_kwargs,
                                            gain_scales=args.gain_scale)  # fmt: skip
     if args.csv:
