@@ -241,6 +241,15 @@ def test_constant_noise_bound_entry(tmp_path):
     assert model.policy.q_net.mu_bound_penalty(heads).item() == pytest.approx(1.0)  # (-3 - (-2))^2
 
 
+def test_bound_entry_keeps_the_noise_schedule(tmp_path):
+    """quadq-fast-bound-2: quadq-fast's config on the joint merge with the μ heads' bound at 2 and nothing else changed
+    (the decaying noise kept, no mirror on the merge)."""
+    assert compare.ENTRIES["quadq-fast-bound-2"].overrides == {}
+    params = _fast_entry_params(tmp_path, "quadq-fast-bound-2", "RampMergeJoint-v0")
+    config_kwargs = eval(compare.config_entry(FAST_CONFIG, "RampMergeJoint-v0")["policy_kwargs"])
+    assert params == {"policy_kwargs": {**config_kwargs, "mu_preactivation_bound": 2.0}}  # the rest: quadq_fast.yml's
+
+
 @pytest.mark.parametrize(("entry", "change", "lane"), [
     ("quadq-fast-hard-target-3-step-sighted", {"policy_kwargs": "dict(twin_value=True)"}, "quadq-fast-sighted"),
     ("quadq-fast-hard-target-3-step-batch-256", {"batch_size": 256}, "quadq-fast-batch-256")])

@@ -143,6 +143,12 @@ ENTRIES = {
         "quadq", "QuadQ-fast, constant noise, μ bound 2", overrides={"exploration_noise_final_std": None, **NO_MIRROR},
         policy_kwargs={"mu_preactivation_bound": 2.0}, conf_file=FAST,
     ),
+    # The μ heads' bound at 2 alone (quadq-fast's noise schedule kept), a pilot of issue 17 on the joint merge: its
+    # merge_failed endings steer with β_sen at 0.001-0.04 where the lateral error still calls for action (docs/results/
+    # README.md, "The joint merge's sensitivity collapse").
+    "quadq-fast-bound-2": Entry(
+        "quadq", "QuadQ-fast, μ bound 2", policy_kwargs={"mu_preactivation_bound": 2.0}, conf_file=FAST
+    ),
     # Each replayed transition mirrored left/right with p = 1/2 (QuadQ's mirror_augmentation): first a pilot of issue 17
     # on the joint lane change, whose failing seeds failed the changes to one side only, then part of its quadq-fast
     # entry (there quadq-fast-mirror is quadq-fast, and quadq-fast-no-mirror the entry before).
