@@ -250,6 +250,19 @@ def test_bound_entry_keeps_the_noise_schedule(tmp_path):
     assert params == {"policy_kwargs": {**config_kwargs, "mu_preactivation_bound": 2.0}}  # the rest: quadq_fast.yml's
 
 
+def test_lateral_speed_floor_entry(tmp_path):
+    """quadq-fast-lateral-speed-t-min-1: quadq-fast's config on the joint merge with T_trs ≥ 1 s on its lateral-speed
+    channel only; the QuadQ that train.py builds from the -params keeps the floors through save and load."""
+    assert compare.ENTRIES["quadq-fast-lateral-speed-t-min-1"].overrides == {}
+    params = _fast_entry_params(tmp_path, "quadq-fast-lateral-speed-t-min-1", "RampMergeJoint-v0")
+    config_kwargs = eval(compare.config_entry(FAST_CONFIG, "RampMergeJoint-v0")["policy_kwargs"])
+    assert params == {"policy_kwargs": {**config_kwargs, "pid_t_trs_min": [0.1, 1.0, 0.1, 0.1]}}
+    model = QuadQ("QuadQPolicy", gym.make("RampMergeJoint-v0"), policy_kwargs=params["policy_kwargs"], device="cpu")
+    model.save(tmp_path / "model.zip")
+    loaded = QuadQ.load(tmp_path / "model.zip", device="cpu")
+    assert th.allclose(loaded.policy.q_net.t_trs_min, th.tensor([0.1, 1.0, 0.1, 0.1]))
+
+
 @pytest.mark.parametrize(("entry", "change", "lane"), [
     ("quadq-fast-hard-target-3-step-sighted", {"policy_kwargs": "dict(twin_value=True)"}, "quadq-fast-sighted"),
     ("quadq-fast-hard-target-3-step-batch-256", {"batch_size": 256}, "quadq-fast-batch-256")])

@@ -184,6 +184,39 @@ def test_pid_rate_mask_drops_the_derivative_term_of_the_masked_channels():
         QuadQPolicy(obs_space, action_space, ConstantSchedule(1e-3), action_net="mlp", pid_rate_mask=[1, 0])
 
 
+def test_pid_t_trs_min_per_channel_floors_each_channel():
+    """pid_t_trs_min as a list: T_trs ≥ its own floor on each channel (a far-negative head sits on the floor), one
+    value is every channel's floor, and a wrong count, a floor ≤ 0 or a NaN is refused by name."""
+    obs_space = spaces.Dict(
+        {
+            "observation": spaces.Box(-1, 1, (3,), np.float32),
+            "control_error": spaces.Box(-1, 1, (2,), np.float32),
+            "control_error_rate": spaces.Box(-1, 1, (2,), np.float32),
+        }
+    )
+    action_space = spaces.Box(-1, 1, (1,), np.float32)
+    floors = [0.1, 1.0]
+    policy = QuadQPolicy(obs_space, action_space, ConstantSchedule(1e-3), pid_t_trs_min=floors)
+    heads = {"a_max": th.zeros(5, 1), "beta_sen": th.zeros(5, 1), "t_trs": th.full((5, 2), -50.0)}
+    _, _, t_trs = policy.q_net.pid_terms(heads)
+    assert th.allclose(t_trs, th.tensor([floors] * 5))
+    heads["t_trs"] = th.zeros(5, 2)
+    _, _, t_trs = policy.q_net.pid_terms(heads)
+    assert th.allclose(t_trs, th.tensor(floors) + math.log(2.0))  # floor + softplus(0)
+    obs = {key: th.randn(64, *space.shape) for key, space in obs_space.spaces.items()}
+    with th.no_grad():
+        _, _, t_trs = policy.q_net.pid_terms(policy.q_net.heads(obs))
+    assert (t_trs >= th.tensor(floors)).all() and (t_trs[:, 1] >= 1.0).all()
+    assert policy._get_constructor_parameters()["pid_t_trs_min"] == floors  # saved with the model
+    scalar = QuadQPolicy(obs_space, action_space, ConstantSchedule(1e-3), pid_t_trs_min=0.3)
+    assert th.equal(scalar.q_net.t_trs_min, th.full((2,), 0.3))
+    with pytest.raises(ValueError, match=r"pid_t_trs_min must be one value or a list of 2"):
+        QuadQPolicy(obs_space, action_space, ConstantSchedule(1e-3), pid_t_trs_min=[0.1, 0.2, 0.3])
+    for bad in ([0.1, 0.0], [0.1, float("nan")], -1.0, [[0.1, 0.2]], []):
+        with pytest.raises(ValueError, match="pid_t_trs_min must be > 0 and finite"):
+            QuadQPolicy(obs_space, action_space, ConstantSchedule(1e-3), pid_t_trs_min=bad)
+
+
 def test_excluded_features_are_read_by_no_head():
     obs_space = spaces.Dict(
         {

@@ -181,7 +181,8 @@ class QuadraticQNetwork(BaseModel):
     :param action_net: ``"pid"`` or ``"mlp"`` (resolved from ``"auto"`` by the policy)
     :param m_structure: ``"full"`` (lower-triangular L) or ``"diagonal"``
     :param m_diag_min: Lower bound of L's diagonal, so that M stays strictly negative definite
-    :param pid_t_trs_min: Lower bound of the transition time T_trs (keeps eq. 6 away from division by zero)
+    :param pid_t_trs_min: Lower bound of the transition time T_trs (keeps eq. 6 away from division by zero): one
+        value for every control-error channel, or a list with one per channel
     :param pid_error_to_action: (n_actions, n_errors) map of error channels to action dimensions; ``None``: consecutive
         blocks of n_errors / n_actions channels per action, in order (all channels into a single action; channel i to
         action i when the counts match; the joint driving tasks' two lateral then two longitudinal channels)
@@ -208,7 +209,7 @@ class QuadraticQNetwork(BaseModel):
         action_net: str = "pid",
         m_structure: str = "full",
         m_diag_min: float = 1e-3,
-        pid_t_trs_min: float = 0.1,
+        pid_t_trs_min: float | list[float] = 0.1,
         pid_error_to_action: list[list[float]] | None = None,
         mu_preactivation_bound: float | None = 5.0,
         normalize_images: bool = True,
@@ -245,6 +246,7 @@ class QuadraticQNetwork(BaseModel):
             self.register_buffer("error_to_action", self._error_to_action_matrix(pid_error_to_action, n_errors))
             # Not persistent: rebuilt from the constructor argument, so models saved before the option load as they were.
             self.register_buffer("rate_mask", self._rate_mask(pid_rate_mask, n_errors), persistent=False)
+            self.register_buffer("t_trs_min", self._t_trs_min(pid_t_trs_min, n_errors), persistent=False)
             self._register_action_zero(action_space)
         else:
             out_dims["mu"] = self.action_dim
@@ -325,6 +327,16 @@ class QuadraticQNetwork(BaseModel):
                              f"channel), got {mask!r}")  # fmt: skip
         return result
 
+    @staticmethod
+    def _t_trs_min(t_min: float | list[float], n_errors: int) -> th.Tensor:
+        result = th.as_tensor(t_min, dtype=th.float32).flatten()
+        if result.numel() == 1:
+            return result.expand(n_errors).clone()
+        if result.shape != (n_errors,):
+            raise ValueError(f"pid_t_trs_min must be one value or a list of {n_errors} (one per control-error channel), "
+                             f"got {t_min!r}")  # fmt: skip
+        return result
+
     def _register_action_zero(self, action_space: spaces.Box) -> None:
         low, high = action_space.low.flatten(), action_space.high.flatten()
         # The physical zero action in the normalised box (centre when zero is outside the bounds).
@@ -363,10 +375,10 @@ class QuadraticQNetwork(BaseModel):
         return outputs
 
     def pid_terms(self, heads: dict[str, th.Tensor]) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
-        """a_max ∈ (0, 1), β_sen > 0 and T_trs ≥ ``pid_t_trs_min`` from the raw PID heads."""
+        """a_max ∈ (0, 1), β_sen > 0 and T_trs ≥ ``pid_t_trs_min`` (per channel) from the raw PID heads."""
         a_max = th.sigmoid(heads["a_max"])
         beta_sen = F.softplus(heads["beta_sen"]) + 1e-4
-        t_trs = self.pid_t_trs_min + F.softplus(heads["t_trs"])
+        t_trs = self.t_trs_min + F.softplus(heads["t_trs"])
         return a_max, beta_sen, t_trs
 
     def mu_from_heads(self, obs: PyTorchObs, heads: dict[str, th.Tensor]) -> th.Tensor:
@@ -514,7 +526,9 @@ class QuadQPolicy(BasePolicy):
         with ``"control_error"`` and ``"control_error_rate"``, ``"mlp"`` otherwise
     :param m_structure: ``"full"`` or ``"diagonal"`` M (identical when there is one action dimension)
     :param m_diag_min: Lower bound of the diagonal of L (M = −½ L Lᵀ)
-    :param pid_t_trs_min: Lower bound of the PID transition time T_trs
+    :param pid_t_trs_min: Lower bound of the PID transition time T_trs: one value for every control-error channel, or
+        a list with one per channel. Eq. 6 gives a channel the gains 1/T_trs² and 1/T_trs, so a floor on one channel
+        bounds both (the joint merge's lateral-speed channel: docs/results/README.md, "The joint merge's yaw PID")
     :param pid_error_to_action: (n_actions, n_errors) matrix mapping error channels to actions (see ``pid_action``)
     :param mu_preactivation_bound: Bound on the raw outputs of the μ heads, kept by a penalty added to the TD loss
         (see ``QuadraticQNetwork.mu_bound_penalty``); with 5, a_max stays in [0.007, 0.993] of the room in the box.
@@ -561,7 +575,7 @@ class QuadQPolicy(BasePolicy):
         action_net: str = "auto",
         m_structure: str = "full",
         m_diag_min: float = 1e-3,
-        pid_t_trs_min: float = 0.1,
+        pid_t_trs_min: float | list[float] = 0.1,
         pid_error_to_action: list[list[float]] | None = None,
         mu_preactivation_bound: float | None = 5.0,
         features_extractor_class: type[BaseFeaturesExtractor] | None = None,
@@ -596,8 +610,10 @@ class QuadQPolicy(BasePolicy):
             raise ValueError(f"m_structure must be one of {M_STRUCTURES}, got {m_structure!r}")
         if not m_diag_min > 0:
             raise ValueError(f"m_diag_min must be > 0 (M must stay negative definite), got {m_diag_min}")
-        if not pid_t_trs_min > 0:
-            raise ValueError(f"pid_t_trs_min must be > 0, got {pid_t_trs_min}")
+        t_trs_min = np.asarray(pid_t_trs_min, dtype=float)
+        if t_trs_min.ndim > 1 or t_trs_min.size == 0 or not (np.isfinite(t_trs_min) & (t_trs_min > 0)).all():
+            raise ValueError(f"pid_t_trs_min must be > 0 and finite, one value or one per control-error channel, "
+                             f"got {pid_t_trs_min!r}")  # fmt: skip
         if pid_rate_mask is not None and self.action_net != "pid":
             raise ValueError(f"pid_rate_mask is an option of the PID action network, not of action_net={self.action_net!r}")
         if mu_preactivation_bound is not None and not mu_preactivation_bound > 0:
@@ -829,7 +845,7 @@ class CnnPolicy(QuadQPolicy):
         action_net: str = "auto",
         m_structure: str = "full",
         m_diag_min: float = 1e-3,
-        pid_t_trs_min: float = 0.1,
+        pid_t_trs_min: float | list[float] = 0.1,
         pid_error_to_action: list[list[float]] | None = None,
         mu_preactivation_bound: float | None = 5.0,
         features_extractor_class: type[BaseFeaturesExtractor] | None = NatureCNN,

@@ -1,9 +1,11 @@
 """Where the joint merge's failures come from: replay checkpoints (and the scripted PD) on the 100 test scenarios.
 
 For each episode: its ending, when and where the merge was commanded, the ego's speed then, its lateral position at
-the command and at the end, and over the last 3 s its mean |offset| and |heading error| to the lateral target lane.
-This is how docs/environments.md ("The joint merge: how far the return's optimum is from the failures") found the
-`merge_failed` endings to be lateral (a QuadQ checkpoint of the `quadq-fast-penalty-300` pilot)::
+the command and at the end, and over the last 3 s its mean |offset| and |heading error| to the lateral target lane
+and, for a QuadQ model, the median of its yaw PID's terms (eq. 6-7: a_max and β_sen of the yaw acceleration, T_trs of
+the lateral offset and lateral speed channels). This is how docs/environments.md ("The joint merge: how far the
+return's optimum is from the failures") found the `merge_failed` endings to be lateral (a QuadQ checkpoint of the
+`quadq-fast-penalty-300` pilot), and docs/results/README.md ("The joint merge's yaw PID") their T_trs::
 
     python docs/results/joint_merge_pilots/replay_failures.py RUN/checkpoints/checkpoint_04_66667_steps.zip \\
         --config '{"merge_failed_penalty": -300, ...}' --csv episodes.csv
@@ -15,6 +17,7 @@ import json
 import gymnasium as gym
 import numpy as np
 import pandas as pd
+import torch as th
 
 import sb3_quadq  # noqa: F401  (registers the envs)
 from sb3_quadq import QuadQ
@@ -22,13 +25,26 @@ from sb3_quadq.envs.reference_policies import ReferencePolicy
 from sb3_quadq.evaluation import SCENARIO_SEED
 
 LAST_STEPS = 30  # 3 s at 10 Hz
+PID_COLUMNS = ("a_max_yaw", "beta_sen_yaw", "t_trs_offset", "t_trs_lateral_speed")
+
+
+def yaw_pid_terms(policy, obs: dict) -> tuple[float, ...]:
+    """(a_max, β_sen) of the yaw acceleration and T_trs of the two lateral channels at ``obs``; NaN for a non-QuadQ."""
+    if not isinstance(policy, QuadQ):
+        return (np.nan,) * len(PID_COLUMNS)
+    tensors, _ = policy.policy.obs_to_tensor(obs)
+    with th.no_grad():
+        a_max, beta_sen, t_trs = policy.policy.q_net.pid_terms(policy.policy.q_net.heads(tensors))
+    return float(a_max[0, 0]), float(beta_sen[0, 0]), float(t_trs[0, 0]), float(t_trs[0, 1])
 
 
 def replay(policy, env, seed: int) -> dict:
     u = env.unwrapped
     obs, _ = env.reset(seed=seed)
-    done, command, after, accelerations = False, None, [], []
+    done, command, after, accelerations, pid = False, None, [], [], []
     while not done:
+        if command is not None:
+            pid.append(yaw_pid_terms(policy, obs))
         action = policy.predict({k: v[None] for k, v in obs.items()}, deterministic=True)[0][0]
         obs, _, terminated, truncated, info = env.step(action)
         done = terminated or truncated
@@ -39,10 +55,12 @@ def replay(policy, env, seed: int) -> dict:
             lateral, heading, _ = u._lane_frame()
             after.append((float(u.vehicle.position[1]), abs(lateral), abs(heading)))
     after = np.array(after) if after else np.full((1, 3), np.nan)
+    pid = np.array(pid) if pid else np.full((1, len(PID_COLUMNS)), np.nan)
     return {"ending": info["termination_reason"], **(command or {}), "end_x": float(u.vehicle.position[0]),
             "lane_end_x": u.lane_end_x, "y_command": after[0, 0], "y_end": after[-1, 0],
             "last_abs_offset": after[-LAST_STEPS:, 1].mean(), "last_abs_heading_error": after[-LAST_STEPS:, 2].mean(),
-            "mean_abs_acceleration": np.mean(accelerations)}  # fmt: skip
+            "mean_abs_acceleration": np.mean(accelerations),
+            **dict(zip(PID_COLUMNS, np.median(pid[-LAST_STEPS:], axis=0), strict=True))}  # fmt: skip
 
 
 def main() -> None:
@@ -59,7 +77,8 @@ def main() -> None:
     episodes = pd.DataFrame(rows)
     if args.csv:
         episodes.to_csv(args.csv, index=False)
-    columns = ["command_x", "command_speed", "y_command", "y_end", "end_x", "last_abs_offset", "last_abs_heading_error"]
+    columns = ["command_x", "command_speed", "y_command", "y_end", "end_x", "last_abs_offset", "last_abs_heading_error",
+               *PID_COLUMNS]  # fmt: skip
     with pd.option_context("display.width", 200, "display.max_columns", 20):
         print(episodes.groupby(["policy", "ending"])[columns].median().round(3))
         print(episodes.groupby(["policy", "ending"]).size())
