@@ -150,10 +150,10 @@ ENTRIES = {
         "quadq", "QuadQ-fast, μ bound 2", policy_kwargs={"mu_preactivation_bound": 2.0}, conf_file=FAST
     ),
     # The joint merge's lateral-speed channel (control error 1) with T_trs ≥ 1 s instead of 0.1, a pilot of issue 17:
-    # its merge_failed endings have T_lateral_speed ≈ 0.15 against T_offset 0.5-1.75, so eq. 6's 1/T² damps the lateral
-    # speed far more than 1/T_offset² pulls to the lane centre; fixed-gain PID-form yaw controllers fail the same way
-    # at T_offset / T_lateral_speed ≥ 1.75 and succeed at ≤ 1.04 (docs/results/README.md, "The joint merge's yaw PID"). Merge-only: one
-    # floor per control-error channel of RampMergeJoint-v0.
+    # its merge_failed endings have T_offset / T_lateral_speed 2.3-12 (successes 1.2-3.3), so eq. 6's 1/T² damps the
+    # lateral speed more than 1/T_offset² pulls to the lane centre; fixed-gain PID-form yaw controllers fail at a ratio
+    # ≥ 1.75 and succeed at ≤ 1.04 (docs/results/README.md, "The joint merge's yaw PID"). Merge-only: one floor per
+    # control-error channel of RampMergeJoint-v0.
     "quadq-fast-lateral-speed-t-min-1": Entry(
         "quadq", "QuadQ-fast, T_trs ≥ 1 s on the lateral speed", conf_file=FAST,
         policy_kwargs={"pid_t_trs_min": [0.1, 1.0, 0.1, 0.1]},
