@@ -263,6 +263,22 @@ def test_lateral_speed_floor_entry(tmp_path):
     assert th.allclose(loaded.policy.q_net.t_trs_min, th.tensor([0.1, 1.0, 0.1, 0.1]))
 
 
+def test_shared_lateral_t_trs_entry(tmp_path):
+    """quadq-fast-shared-lateral-t-trs: quadq-fast's config on the joint merge with its two lateral channels on one
+    T_trs (the T_trs head has three outputs); the QuadQ that train.py builds keeps the groups through save and load."""
+    assert compare.ENTRIES["quadq-fast-shared-lateral-t-trs"].overrides == {}
+    params = _fast_entry_params(tmp_path, "quadq-fast-shared-lateral-t-trs", "RampMergeJoint-v0")
+    config_kwargs = eval(compare.config_entry(FAST_CONFIG, "RampMergeJoint-v0")["policy_kwargs"])
+    assert params == {"policy_kwargs": {**config_kwargs, "pid_t_trs_groups": [0, 0, 1, 2]}}
+    model = QuadQ("QuadQPolicy", gym.make("RampMergeJoint-v0"), policy_kwargs=params["policy_kwargs"], device="cpu")
+    model.save(tmp_path / "model.zip")
+    loaded = QuadQ.load(tmp_path / "model.zip", device="cpu")
+    obs = {key: th.as_tensor(value)[None] for key, value in loaded.observation_space.sample().items()}
+    _, _, t_trs = loaded.policy.q_net.pid_terms(loaded.policy.q_net.heads(obs))
+    assert t_trs.shape == (1, 4) and t_trs[0, 0] == t_trs[0, 1]
+    assert loaded.policy.q_net.t_trs_group.tolist() == [0, 0, 1, 2]
+
+
 @pytest.mark.parametrize(("entry", "change", "lane"), [
     ("quadq-fast-hard-target-3-step-sighted", {"policy_kwargs": "dict(twin_value=True)"}, "quadq-fast-sighted"),
     ("quadq-fast-hard-target-3-step-batch-256", {"batch_size": 256}, "quadq-fast-batch-256")])

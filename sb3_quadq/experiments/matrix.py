@@ -158,6 +158,14 @@ ENTRIES = {
         "quadq", "QuadQ-fast, T_trs ≥ 1 s on the lateral speed", conf_file=FAST,
         policy_kwargs={"pid_t_trs_min": [0.1, 1.0, 0.1, 0.1]},
     ),
+    # The joint merge's two lateral channels (offset, lateral speed error) on one T_trs, a pilot of issue 17: the ratio
+    # T_offset / T_lateral_speed is then 1, where fixed-gain PID-form yaw controllers succeed (0.3, 0.52 and 1 s: 98-100 %)
+    # and the merge_failed endings are not (2.3-12; under the lateral-speed floor the heads raise T_offset instead).
+    # The paper's eq. 6 has one T_trs per action. Merge-only: one group per channel of RampMergeJoint-v0.
+    "quadq-fast-shared-lateral-t-trs": Entry(
+        "quadq", "QuadQ-fast, one T_trs for the lateral channels", conf_file=FAST,
+        policy_kwargs={"pid_t_trs_groups": [0, 0, 1, 2]},
+    ),
     # Each replayed transition mirrored left/right with p = 1/2 (QuadQ's mirror_augmentation): first a pilot of issue 17
     # on the joint lane change, whose failing seeds failed the changes to one side only, then part of its quadq-fast
     # entry (there quadq-fast-mirror is quadq-fast, and quadq-fast-no-mirror the entry before).

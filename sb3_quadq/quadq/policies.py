@@ -196,6 +196,9 @@ class QuadraticQNetwork(BaseModel):
     :param mu_features_extractor: A features extractor of the μ heads alone (same ``features_dim``); ``None``: they
         share ``features_extractor``
     :param twin_value: Two V heads V_1, V_2 (see above) instead of one
+    :param pid_t_trs_groups: Per control-error channel, the index of the T_trs it uses: channels with the same index
+        share one output of the T_trs head (eq. 6's single T_trs for the channels of one action); ``None``: one T_trs
+        per channel
     """
 
     def __init__(
@@ -217,6 +220,7 @@ class QuadraticQNetwork(BaseModel):
         twin_value: bool = False,
         pid_rate_mask: list[float] | None = None,
         excluded_features: dict[str, list[int]] | None = None,
+        pid_t_trs_groups: list[int] | None = None,
     ) -> None:
         super().__init__(
             observation_space, action_space, features_extractor=features_extractor, normalize_images=normalize_images
@@ -242,11 +246,14 @@ class QuadraticQNetwork(BaseModel):
         out_dims = {"m": self.n_l_entries, **dict.fromkeys(self.value_heads, 1)}
         if action_net == "pid":
             n_errors = int(np.prod(observation_space[CONTROL_ERROR_KEY].shape))
-            out_dims.update(a_max=self.action_dim, beta_sen=self.action_dim, t_trs=n_errors)
+            t_trs_group = self._t_trs_groups(pid_t_trs_groups, n_errors)
+            n_t_trs = n_errors if t_trs_group is None else int(t_trs_group.max()) + 1
+            out_dims.update(a_max=self.action_dim, beta_sen=self.action_dim, t_trs=n_t_trs)
             self.register_buffer("error_to_action", self._error_to_action_matrix(pid_error_to_action, n_errors))
             # Not persistent: rebuilt from the constructor argument, so models saved before the option load as they were.
             self.register_buffer("rate_mask", self._rate_mask(pid_rate_mask, n_errors), persistent=False)
             self.register_buffer("t_trs_min", self._t_trs_min(pid_t_trs_min, n_errors), persistent=False)
+            self.register_buffer("t_trs_group", t_trs_group, persistent=False)
             self._register_action_zero(action_space)
         else:
             out_dims["mu"] = self.action_dim
@@ -337,6 +344,21 @@ class QuadraticQNetwork(BaseModel):
                              f"got {t_min!r}")  # fmt: skip
         return result
 
+    @staticmethod
+    def _t_trs_groups(groups: list[int] | None, n_errors: int) -> th.Tensor | None:
+        if groups is None:
+            return None
+        valid = (
+            isinstance(groups, list | tuple)
+            and len(groups) == n_errors
+            and all(isinstance(g, int | np.integer) and not isinstance(g, bool) for g in groups)
+            and sorted(set(groups)) == list(range(max(groups) + 1))
+        )
+        if not valid:
+            raise ValueError(f"pid_t_trs_groups must be a list of {n_errors} integers (one per control-error channel) "
+                             f"that use every index from 0 to their maximum, got {groups!r}")  # fmt: skip
+        return th.as_tensor(groups, dtype=th.long)
+
     def _register_action_zero(self, action_space: spaces.Box) -> None:
         low, high = action_space.low.flatten(), action_space.high.flatten()
         # The physical zero action in the normalised box (centre when zero is outside the bounds).
@@ -375,10 +397,11 @@ class QuadraticQNetwork(BaseModel):
         return outputs
 
     def pid_terms(self, heads: dict[str, th.Tensor]) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
-        """a_max ∈ (0, 1), β_sen > 0 and T_trs ≥ ``pid_t_trs_min`` (per channel) from the raw PID heads."""
+        """a_max ∈ (0, 1), β_sen > 0 and T_trs ≥ ``pid_t_trs_min`` (per channel, shared by ``pid_t_trs_groups``)."""
         a_max = th.sigmoid(heads["a_max"])
         beta_sen = F.softplus(heads["beta_sen"]) + 1e-4
-        t_trs = self.t_trs_min + F.softplus(heads["t_trs"])
+        raw_t_trs = heads["t_trs"] if self.t_trs_group is None else heads["t_trs"].index_select(1, self.t_trs_group)
+        t_trs = self.t_trs_min + F.softplus(raw_t_trs)
         return a_max, beta_sen, t_trs
 
     def mu_from_heads(self, obs: PyTorchObs, heads: dict[str, th.Tensor]) -> th.Tensor:
@@ -560,6 +583,9 @@ class QuadQPolicy(BasePolicy):
     :param excluded_features: Entries of the Dict observation that no head (M, V, μ) reads, ``{key: [flat indices]}``,
         e.g. ``{"observation": [1], "control_error_rate": [1]}``: the merge's copies of the ego's last acceleration.
         Only with the default ``CombinedExtractor`` on float32 Boxes. ``None`` (default): every entry is read
+    :param pid_t_trs_groups: Per control-error channel, which T_trs it uses, e.g. ``[0, 0, 1, 2]``: the joint merge's
+        two lateral channels share one T_trs, so eq. 6 weighs the offset and the lateral speed error with the same
+        transition time (the paper's eq. 6 has one T_trs per action). ``None`` (default): one T_trs per channel
     """
 
     q_net: QuadraticQNetwork
@@ -587,6 +613,7 @@ class QuadQPolicy(BasePolicy):
         twin_value: bool = False,
         pid_rate_mask: list[float] | None = None,
         excluded_features: dict[str, list[int]] | None = None,
+        pid_t_trs_groups: list[int] | None = None,
     ) -> None:
         if not isinstance(action_space, spaces.Box):
             raise UnsupportedActionSpaceError(action_space)
@@ -614,8 +641,9 @@ class QuadQPolicy(BasePolicy):
         if t_trs_min.ndim > 1 or t_trs_min.size == 0 or not (np.isfinite(t_trs_min) & (t_trs_min > 0)).all():
             raise ValueError(f"pid_t_trs_min must be > 0 and finite, one value or one per control-error channel, "
                              f"got {pid_t_trs_min!r}")  # fmt: skip
-        if pid_rate_mask is not None and self.action_net != "pid":
-            raise ValueError(f"pid_rate_mask is an option of the PID action network, not of action_net={self.action_net!r}")
+        for name, option in (("pid_rate_mask", pid_rate_mask), ("pid_t_trs_groups", pid_t_trs_groups)):
+            if option is not None and self.action_net != "pid":
+                raise ValueError(f"{name} is an option of the PID action network, not of action_net={self.action_net!r}")
         if mu_preactivation_bound is not None and not mu_preactivation_bound > 0:
             raise ValueError(f"mu_preactivation_bound must be > 0 or None, got {mu_preactivation_bound}")
         self.net_arch = net_arch
@@ -636,6 +664,7 @@ class QuadQPolicy(BasePolicy):
             "twin_value": bool(twin_value),
             "pid_rate_mask": pid_rate_mask,
             "excluded_features": excluded_features,
+            "pid_t_trs_groups": pid_t_trs_groups,
         }
         self._build(lr_schedule)
 
@@ -796,6 +825,7 @@ class QuadQPolicy(BasePolicy):
                 twin_value=self.net_args["twin_value"],
                 pid_rate_mask=self.net_args["pid_rate_mask"],
                 excluded_features=self.net_args["excluded_features"],
+                pid_t_trs_groups=self.net_args["pid_t_trs_groups"],
             )
         )
         return data
@@ -833,6 +863,7 @@ class CnnPolicy(QuadQPolicy):
     :param twin_value: Two V heads, the TD target bootstrapping from their minimum (see ``QuadQPolicy``)
     :param pid_rate_mask: Per control-error channel, whether eq. 6's derivative term is kept (see ``QuadQPolicy``)
     :param excluded_features: Entries of a Dict observation that no head reads (see ``QuadQPolicy``)
+    :param pid_t_trs_groups: Per control-error channel, which T_trs it uses (see ``QuadQPolicy``)
     """
 
     def __init__(
@@ -857,6 +888,7 @@ class CnnPolicy(QuadQPolicy):
         twin_value: bool = False,
         pid_rate_mask: list[float] | None = None,
         excluded_features: dict[str, list[int]] | None = None,
+        pid_t_trs_groups: list[int] | None = None,
     ) -> None:
         super().__init__(
             observation_space,
@@ -879,4 +911,5 @@ class CnnPolicy(QuadQPolicy):
             twin_value,
             pid_rate_mask,
             excluded_features,
+            pid_t_trs_groups,
         )
