@@ -217,6 +217,47 @@ def test_pid_t_trs_min_per_channel_floors_each_channel():
             QuadQPolicy(obs_space, action_space, ConstantSchedule(1e-3), pid_t_trs_min=bad)
 
 
+def test_pid_t_trs_groups_share_one_transition_time():
+    """pid_t_trs_groups: channels with the same index read one output of the T_trs head, so eq. 6 weighs them with
+    the same T_trs (each above its own floor); the action is eq. 6-7 with those terms; bad groups are refused by name."""
+    obs_space = spaces.Dict(
+        {
+            "observation": spaces.Box(-1, 1, (3,), np.float32),
+            "control_error": spaces.Box(-1, 1, (4,), np.float32),
+            "control_error_rate": spaces.Box(-1, 1, (4,), np.float32),
+        }
+    )
+    action_space = spaces.Box(-1, 1, (2,), np.float32)
+    policy = QuadQPolicy(obs_space, action_space, ConstantSchedule(1e-3), pid_t_trs_groups=[0, 0, 1, 2])
+    q_net = policy.q_net
+    assert q_net.heads({key: th.zeros(1, *space.shape) for key, space in obs_space.spaces.items()})["t_trs"].shape == (1, 3)
+    raw = th.tensor([[-1.0, 0.5, 2.0]])
+    heads = {"a_max": th.zeros(1, 2), "beta_sen": th.zeros(1, 2), "t_trs": raw}
+    _, _, t_trs = q_net.pid_terms(heads)
+    softplus = th.nn.functional.softplus(raw[0])
+    assert th.allclose(t_trs[0], 0.1 + softplus[[0, 0, 1, 2]])
+    obs = {key: th.randn(64, *space.shape) for key, space in obs_space.spaces.items()}
+    with th.no_grad():
+        heads = q_net.heads(obs)
+        a_max, beta_sen, t_trs = q_net.pid_terms(heads)
+        mu = q_net.mu_from_heads(obs, heads)
+    assert th.equal(t_trs[:, 0], t_trs[:, 1]) and not th.equal(t_trs[:, 2], t_trs[:, 3])
+    e, de = obs["control_error"], obs["control_error_rate"]
+    yaw = e[:, 0] / t_trs[:, 0] ** 2 + de[:, 0] / t_trs[:, 0] + e[:, 1] / t_trs[:, 0] ** 2 + de[:, 1] / t_trs[:, 0]
+    assert th.allclose(mu[:, 0], a_max[:, 0] * th.tanh(beta_sen[:, 0] * yaw), atol=1e-6)  # eq. 6-7, one T for both
+    floored = QuadQPolicy(obs_space, action_space, ConstantSchedule(1e-3), pid_t_trs_groups=[0, 0, 1, 1],
+                          pid_t_trs_min=[0.1, 1.0, 0.1, 0.1])  # fmt: skip
+    far_negative = {"a_max": th.zeros(1, 2), "beta_sen": th.zeros(1, 2), "t_trs": th.full((1, 2), -50.0)}
+    _, _, t_trs = floored.q_net.pid_terms(far_negative)
+    assert th.allclose(t_trs, th.tensor([[0.1, 1.0, 0.1, 0.1]]))
+    assert policy._get_constructor_parameters()["pid_t_trs_groups"] == [0, 0, 1, 2]  # saved with the model
+    for bad in ([0, 0, 1], [0, 0, 2, 2], [1, 1, 2, 2], [0, 0.5, 1, 1], [True, False, 0, 0], "0011"):
+        with pytest.raises(ValueError, match="pid_t_trs_groups must be a list of 4 integers"):
+            QuadQPolicy(obs_space, action_space, ConstantSchedule(1e-3), pid_t_trs_groups=bad)
+    with pytest.raises(ValueError, match="pid_t_trs_groups is an option of the PID action network"):
+        QuadQPolicy(obs_space, action_space, ConstantSchedule(1e-3), action_net="mlp", pid_t_trs_groups=[0, 0, 1, 1])
+
+
 def test_excluded_features_are_read_by_no_head():
     obs_space = spaces.Dict(
         {
