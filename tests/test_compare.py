@@ -263,6 +263,17 @@ def test_lateral_speed_floor_entry(tmp_path):
     assert th.allclose(loaded.policy.q_net.t_trs_min, th.tensor([0.1, 1.0, 0.1, 0.1]))
 
 
+def test_gamma_entry(tmp_path):
+    """quadq-fast-gamma-0.999: quadq-fast's config with only the discount changed, which the QuadQ that train.py
+    builds from the -params uses (its 10-step returns then discount by 0.999 ** 10)."""
+    params = _fast_entry_params(tmp_path, "quadq-fast-gamma-0.999", "RampMergeJoint-v0")
+    assert params == {"gamma": 0.999}
+    config = compare.config_entry(FAST_CONFIG, "RampMergeJoint-v0")
+    assert config["gamma"] == 0.99 and config["n_steps"] == 10
+    model = QuadQ("QuadQPolicy", gym.make("RampMergeJoint-v0"), gamma=params["gamma"], n_steps=10, device="cpu")
+    assert model.gamma == 0.999
+
+
 def test_shared_lateral_t_trs_entry(tmp_path):
     """quadq-fast-shared-lateral-t-trs: quadq-fast's config on the joint merge with its two lateral channels on one
     T_trs (the T_trs head has three outputs); the QuadQ that train.py builds keeps the groups through save and load."""

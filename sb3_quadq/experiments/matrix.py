@@ -166,6 +166,11 @@ ENTRIES = {
         "quadq", "QuadQ-fast, one T_trs for the lateral channels", conf_file=FAST,
         policy_kwargs={"pid_t_trs_groups": [0, 0, 1, 2]},
     ),
+    # quadq-fast at γ 0.999 instead of 0.99, a pilot of issue 17 on the joint merge: discounted at 0.99 from the start, the
+    # PD on yaw only (13 of 30 scenarios succeed) returns -85.7 against the PD's -107.4 (30 of 30), and the PD at 0.25x
+    # its speed gains -96.7; at 0.999 the order is the successes' (-177.9 against -215.2 and -181.1; README, "The joint
+    # merge's discount"). QuadQ's discount only: the baselines' runs at 0.99 stay as they are.
+    "quadq-fast-gamma-0.999": Entry("quadq", "QuadQ-fast, γ 0.999", overrides={"gamma": 0.999}, conf_file=FAST),
     # Each replayed transition mirrored left/right with p = 1/2 (QuadQ's mirror_augmentation): first a pilot of issue 17
     # on the joint lane change, whose failing seeds failed the changes to one side only, then part of its quadq-fast
     # entry (there quadq-fast-mirror is quadq-fast, and quadq-fast-no-mirror the entry before).
