@@ -268,6 +268,9 @@ def test_gamma_entry(tmp_path):
     builds from the -params uses (its 10-step returns then discount by 0.999 ** 10)."""
     params = _fast_entry_params(tmp_path, "quadq-fast-gamma-0.999", "RampMergeJoint-v0")
     assert params == {"gamma": 0.999}
+    both = _fast_entry_params(tmp_path, "quadq-fast-gamma-0.999-shared-lateral-t-trs", "RampMergeJoint-v0")
+    shared = _fast_entry_params(tmp_path, "quadq-fast-shared-lateral-t-trs", "RampMergeJoint-v0")
+    assert both == {**shared, "gamma": 0.999}
     config = compare.config_entry(FAST_CONFIG, "RampMergeJoint-v0")
     assert config["gamma"] == 0.99 and config["n_steps"] == 10
     model = QuadQ("QuadQPolicy", gym.make("RampMergeJoint-v0"), gamma=params["gamma"], n_steps=10, device="cpu")

@@ -171,6 +171,12 @@ ENTRIES = {
     # its speed gains -96.7; at 0.999 the order is the successes' (-177.9 against -215.2 and -181.1; README, "The joint
     # merge's discount"). QuadQ's discount only: the baselines' runs at 0.99 stay as they are.
     "quadq-fast-gamma-0.999": Entry("quadq", "QuadQ-fast, γ 0.999", overrides={"gamma": 0.999}, conf_file=FAST),
+    # Both: at γ 0.999 the merges hurry (completion 11.6-13.1 s, forced_braking 0-4 %) and fail laterally (merge_failed
+    # and offroad up to 25 % each at 50k), while with one lateral T_trs the merge_failed left are uncommanded or late.
+    "quadq-fast-gamma-0.999-shared-lateral-t-trs": Entry(
+        "quadq", "QuadQ-fast, γ 0.999, one T_trs for the lateral channels", overrides={"gamma": 0.999}, conf_file=FAST,
+        policy_kwargs={"pid_t_trs_groups": [0, 0, 1, 2]},
+    ),
     # Each replayed transition mirrored left/right with p = 1/2 (QuadQ's mirror_augmentation): first a pilot of issue 17
     # on the joint lane change, whose failing seeds failed the changes to one side only, then part of its quadq-fast
     # entry (there quadq-fast-mirror is quadq-fast, and quadq-fast-no-mirror the entry before).
