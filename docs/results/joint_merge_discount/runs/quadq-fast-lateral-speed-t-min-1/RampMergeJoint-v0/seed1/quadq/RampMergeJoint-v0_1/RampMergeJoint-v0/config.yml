@@ -1,0 +1,52 @@
+!!python/object/apply:collections.OrderedDict
+- - - batch_size
+    - 64
+  - - buffer_size
+    - 100000
+  - - exploration_fraction
+    - 0.5
+  - - exploration_noise_final_std
+    - 0.02
+  - - exploration_noise_std
+    - 0.1
+  - - gamma
+    - 0.99
+  - - gradient_steps
+    - 2
+  - - learning_rate
+    - lin_5e-4
+  - - learning_starts
+    - 100
+  - - mirror_augmentation
+    - false
+  - - n_steps
+    - 10
+  - - n_timesteps
+    - 200000
+  - - policy
+    - QuadQPolicy
+  - - policy_kwargs
+    - excluded_features:
+        control_error_rate:
+        - 3
+        observation:
+        - 1
+        - 12
+        - 13
+      pid_rate_mask:
+      - 1
+      - 1
+      - 1
+      - 0
+      pid_t_trs_min:
+      - 0.1
+      - 1.0
+      - 0.1
+      - 0.1
+      twin_value: true
+  - - pretrain_steps
+    - 1000
+  - - target_update_interval
+    - 1
+  - - tau
+    - 0.005
