@@ -250,16 +250,22 @@ def test_bound_entry_keeps_the_noise_schedule(tmp_path):
     assert params == {"policy_kwargs": {**config_kwargs, "mu_preactivation_bound": 2.0}}  # the rest: quadq_fast.yml's
 
 
+def _merge_entry_round_trip(tmp_path: Path, entry: str, policy_kwargs: dict) -> QuadQ:
+    """An entry that adds only ``policy_kwargs`` to quadq-fast's joint merge: its -params are exactly those, and the
+    QuadQ that train.py builds from them, saved and loaded."""
+    assert compare.ENTRIES[entry].overrides == {}
+    params = _fast_entry_params(tmp_path, entry, "RampMergeJoint-v0")
+    config_kwargs = eval(compare.config_entry(FAST_CONFIG, "RampMergeJoint-v0")["policy_kwargs"])
+    assert params == {"policy_kwargs": {**config_kwargs, **policy_kwargs}}
+    model = QuadQ("QuadQPolicy", gym.make("RampMergeJoint-v0"), policy_kwargs=params["policy_kwargs"], device="cpu")
+    model.save(tmp_path / "model.zip")
+    return QuadQ.load(tmp_path / "model.zip", device="cpu")
+
+
 def test_lateral_speed_floor_entry(tmp_path):
     """quadq-fast-lateral-speed-t-min-1: quadq-fast's config on the joint merge with T_trs ≥ 1 s on its lateral-speed
     channel only; the QuadQ that train.py builds from the -params keeps the floors through save and load."""
-    assert compare.ENTRIES["quadq-fast-lateral-speed-t-min-1"].overrides == {}
-    params = _fast_entry_params(tmp_path, "quadq-fast-lateral-speed-t-min-1", "RampMergeJoint-v0")
-    config_kwargs = eval(compare.config_entry(FAST_CONFIG, "RampMergeJoint-v0")["policy_kwargs"])
-    assert params == {"policy_kwargs": {**config_kwargs, "pid_t_trs_min": [0.1, 1.0, 0.1, 0.1]}}
-    model = QuadQ("QuadQPolicy", gym.make("RampMergeJoint-v0"), policy_kwargs=params["policy_kwargs"], device="cpu")
-    model.save(tmp_path / "model.zip")
-    loaded = QuadQ.load(tmp_path / "model.zip", device="cpu")
+    loaded = _merge_entry_round_trip(tmp_path, "quadq-fast-lateral-speed-t-min-1", {"pid_t_trs_min": [0.1, 1.0, 0.1, 0.1]})
     assert th.allclose(loaded.policy.q_net.t_trs_min, th.tensor([0.1, 1.0, 0.1, 0.1]))
 
 
@@ -280,13 +286,7 @@ def test_gamma_entry(tmp_path):
 def test_shared_lateral_t_trs_entry(tmp_path):
     """quadq-fast-shared-lateral-t-trs: quadq-fast's config on the joint merge with its two lateral channels on one
     T_trs (the T_trs head has three outputs); the QuadQ that train.py builds keeps the groups through save and load."""
-    assert compare.ENTRIES["quadq-fast-shared-lateral-t-trs"].overrides == {}
-    params = _fast_entry_params(tmp_path, "quadq-fast-shared-lateral-t-trs", "RampMergeJoint-v0")
-    config_kwargs = eval(compare.config_entry(FAST_CONFIG, "RampMergeJoint-v0")["policy_kwargs"])
-    assert params == {"policy_kwargs": {**config_kwargs, "pid_t_trs_groups": [0, 0, 1, 2]}}
-    model = QuadQ("QuadQPolicy", gym.make("RampMergeJoint-v0"), policy_kwargs=params["policy_kwargs"], device="cpu")
-    model.save(tmp_path / "model.zip")
-    loaded = QuadQ.load(tmp_path / "model.zip", device="cpu")
+    loaded = _merge_entry_round_trip(tmp_path, "quadq-fast-shared-lateral-t-trs", {"pid_t_trs_groups": [0, 0, 1, 2]})
     obs = {key: th.as_tensor(value)[None] for key, value in loaded.observation_space.sample().items()}
     _, _, t_trs = loaded.policy.q_net.pid_terms(loaded.policy.q_net.heads(obs))
     assert t_trs.shape == (1, 4) and t_trs[0, 0] == t_trs[0, 1]
