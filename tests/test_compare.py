@@ -293,6 +293,23 @@ def test_shared_lateral_t_trs_entry(tmp_path):
     assert loaded.policy.q_net.t_trs_group.tolist() == [0, 0, 1, 2]
 
 
+def test_yaw_bounds_entry(tmp_path):
+    """quadq-fast-gamma-0.999-shared-lateral-t-trs-yaw-bounds: the entry before it plus a floor on the yaw's a_max and a
+    cap on the lateral T_trs, which the QuadQ that train.py builds keeps through save and load."""
+    entry = "quadq-fast-gamma-0.999-shared-lateral-t-trs-yaw-bounds"
+    params = _fast_entry_params(tmp_path, entry, "RampMergeJoint-v0")
+    before = _fast_entry_params(tmp_path, "quadq-fast-gamma-0.999-shared-lateral-t-trs", "RampMergeJoint-v0")
+    bounds = {"pid_a_max_min": [0.5, 0.0], "pid_t_trs_max": [2.0, 2.0, None, None]}
+    assert params == {**before, "policy_kwargs": {**before["policy_kwargs"], **bounds}}
+    model = QuadQ("QuadQPolicy", gym.make("RampMergeJoint-v0"), gamma=params["gamma"], policy_kwargs=params["policy_kwargs"],
+                  device="cpu")  # fmt: skip
+    model.save(tmp_path / "model.zip")
+    q_net = QuadQ.load(tmp_path / "model.zip", device="cpu").policy.q_net
+    obs = {key: th.as_tensor(value)[None] for key, value in model.observation_space.sample().items()}
+    a_max, _, t_trs = q_net.pid_terms(q_net.heads(obs))
+    assert a_max[0, 0] >= 0.5 and (t_trs[0, :2] <= 2.0).all() and q_net.t_trs_capped.tolist() == [True, True, False, False]
+
+
 @pytest.mark.parametrize(("entry", "change", "lane"), [
     ("quadq-fast-hard-target-3-step-sighted", {"policy_kwargs": "dict(twin_value=True)"}, "quadq-fast-sighted"),
     ("quadq-fast-hard-target-3-step-batch-256", {"batch_size": 256}, "quadq-fast-batch-256")])

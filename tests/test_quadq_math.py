@@ -258,6 +258,49 @@ def test_pid_t_trs_groups_share_one_transition_time():
         QuadQPolicy(obs_space, action_space, ConstantSchedule(1e-3), action_net="mlp", pid_t_trs_groups=[0, 0, 1, 1])
 
 
+def test_pid_a_max_floor_and_t_trs_cap():
+    """pid_a_max_min floors a_max per action and pid_t_trs_max caps T_trs per channel (None: uncapped, softplus as
+    before), with finite gradients everywhere; the bound penalty covers a capped T_trs's upper side; bad values are
+    refused by name, and the options are saved with the model."""
+    obs_space = spaces.Dict(
+        {
+            "observation": spaces.Box(-1, 1, (3,), np.float32),
+            "control_error": spaces.Box(-1, 1, (4,), np.float32),
+            "control_error_rate": spaces.Box(-1, 1, (4,), np.float32),
+        }
+    )
+    action_space = spaces.Box(-1, 1, (2,), np.float32)
+    kwargs = dict(pid_a_max_min=[0.5, 0.0], pid_t_trs_max=[2.0, 2.0, None, None], pid_t_trs_groups=[0, 0, 1, 2])
+    policy = QuadQPolicy(obs_space, action_space, ConstantSchedule(1e-3), **kwargs)
+    q_net = policy.q_net
+    raw = th.tensor([[-50.0, -50.0], [50.0, 50.0], [0.0, 0.0]], requires_grad=True)
+    raw_t = th.tensor([[-50.0, -50.0, -50.0], [50.0, 50.0, 50.0], [0.0, 1.0, 2.0]], requires_grad=True)
+    a_max, _, t_trs = q_net.pid_terms({"a_max": raw, "beta_sen": th.zeros(3, 2), "t_trs": raw_t})
+    assert th.allclose(a_max[:, 0], th.tensor([0.5, 1.0, 0.75])) and th.allclose(a_max[:, 1], th.tensor([0.0, 1.0, 0.5]))
+    softplus = th.nn.functional.softplus
+    assert th.allclose(t_trs[:, :2], th.tensor([[0.1, 0.1], [2.0, 2.0], [1.05, 1.05]]))  # 0.1 + 1.9 σ(x)
+    assert th.allclose(t_trs[:, 2:], 0.1 + softplus(raw_t[:, 1:].detach()))  # the longitudinal channels: unbounded
+    (a_max.sum() + t_trs.sum()).backward()
+    assert th.isfinite(raw.grad).all() and th.isfinite(raw_t.grad).all()
+    assert raw_t.grad[2, 0] > 0 and raw_t.grad[2, 2] > 0  # both forms still learn
+    over = {"a_max": th.zeros(4, 2), "beta_sen": th.zeros(4, 2), "t_trs": th.tensor([[7.0, 7.0, 7.0]] * 4)}
+    penalty = q_net.mu_bound_penalty(over)  # only the capped channels' (0, 1: group 0) 7 > 5 is penalised
+    assert penalty is not None and th.isclose(penalty, th.tensor(4.0))
+    plain = QuadQPolicy(obs_space, action_space, ConstantSchedule(1e-3)).q_net
+    assert plain.a_max_min is None and plain.t_trs_capped is None and plain.mu_bound_penalty(over) is None
+    saved = policy._get_constructor_parameters()
+    assert saved["pid_a_max_min"] == [0.5, 0.0] and saved["pid_t_trs_max"] == [2.0, 2.0, None, None]
+    for bad in (1.0, -0.1, [], [0.5, 0.5, 0.5], True, "0.5", [0.5, float("nan")]):
+        with pytest.raises(ValueError, match="pid_a_max_min must be in \\[0, 1\\), one value or a list of 2"):
+            QuadQPolicy(obs_space, action_space, ConstantSchedule(1e-3), pid_a_max_min=bad)
+    for bad in (0.1, 0.05, [2.0, 2.0], [2.0, 2.0, 0.0, None], "2", [True, 2.0, 2.0, 2.0], float("nan")):
+        with pytest.raises(ValueError, match="pid_t_trs_max must be above pid_t_trs_min, one value or a list of 4"):
+            QuadQPolicy(obs_space, action_space, ConstantSchedule(1e-3), pid_t_trs_max=bad)
+    for name, value in (("pid_a_max_min", 0.5), ("pid_t_trs_max", 2.0)):
+        with pytest.raises(ValueError, match=f"{name} is an option of the PID action network"):
+            QuadQPolicy(obs_space, action_space, ConstantSchedule(1e-3), action_net="mlp", **{name: value})
+
+
 def test_excluded_features_are_read_by_no_head():
     obs_space = spaces.Dict(
         {

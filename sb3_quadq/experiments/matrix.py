@@ -177,6 +177,13 @@ ENTRIES = {
         "quadq", "QuadQ-fast, γ 0.999, one T_trs for the lateral channels", overrides={"gamma": 0.999}, conf_file=FAST,
         policy_kwargs={"pid_t_trs_groups": [0, 0, 1, 2]},
     ),
+    # And bounds on the yaw's PID terms: its seed 2 collapsed to a_max 0.13 (saturated, β_sen 8-15), with the lateral
+    # T_trs at 3.5 s in its merge_failed and 15.5 s in its offroad endings; fixed gains with T_trs ≤ 1 s succeed 98 %.
+    "quadq-fast-gamma-0.999-shared-lateral-t-trs-yaw-bounds": Entry(
+        "quadq", "QuadQ-fast, γ 0.999, one lateral T_trs ≤ 2 s, yaw a_max ≥ 0.5", overrides={"gamma": 0.999},
+        conf_file=FAST,
+        policy_kwargs={"pid_t_trs_groups": [0, 0, 1, 2], "pid_a_max_min": [0.5, 0.0], "pid_t_trs_max": [2.0, 2.0, None, None]},
+    ),
     # Each replayed transition mirrored left/right with p = 1/2 (QuadQ's mirror_augmentation): first a pilot of issue 17
     # on the joint lane change, whose failing seeds failed the changes to one side only, then part of its quadq-fast
     # entry (there quadq-fast-mirror is quadq-fast, and quadq-fast-no-mirror the entry before).

@@ -87,6 +87,15 @@ def pid_action(
     return action_zero + room * a_max * th.tanh(beta_sen * a_tmp)  # eq. 7
 
 
+def _as_list(value: object) -> list:
+    return list(value) if isinstance(value, list | tuple) else [value]
+
+
+def _is_number(value: object) -> bool:
+    """A real number, not a bool."""
+    return isinstance(value, int | float | np.integer | np.floating) and not isinstance(value, bool)
+
+
 def _check_layers(name: str, layers: object) -> None:
     """Hidden layer sizes: a list of integers >= 1 (an empty list: no hidden layer)."""
     valid = isinstance(layers, list | tuple) and all(
@@ -199,6 +208,9 @@ class QuadraticQNetwork(BaseModel):
     :param pid_t_trs_groups: Per control-error channel, the index of the T_trs it uses: channels with the same index
         share one output of the T_trs head (eq. 6's single T_trs for the channels of one action); ``None``: one T_trs
         per channel
+    :param pid_a_max_min: Lower bound of a_max: one value for every action dimension, or one per dimension, in [0, 1)
+    :param pid_t_trs_max: Upper bound of T_trs: one value for every control-error channel, or one per channel
+        (``None`` for an unbounded one); each above its ``pid_t_trs_min``. ``None``: unbounded
     """
 
     def __init__(
@@ -221,6 +233,8 @@ class QuadraticQNetwork(BaseModel):
         pid_rate_mask: list[float] | None = None,
         excluded_features: dict[str, list[int]] | None = None,
         pid_t_trs_groups: list[int] | None = None,
+        pid_a_max_min: float | list[float] = 0.0,
+        pid_t_trs_max: float | list[float | None] | None = None,
     ) -> None:
         super().__init__(
             observation_space, action_space, features_extractor=features_extractor, normalize_images=normalize_images
@@ -254,6 +268,8 @@ class QuadraticQNetwork(BaseModel):
             self.register_buffer("rate_mask", self._rate_mask(pid_rate_mask, n_errors), persistent=False)
             self.register_buffer("t_trs_min", self._t_trs_min(pid_t_trs_min, n_errors), persistent=False)
             self.register_buffer("t_trs_group", t_trs_group, persistent=False)
+            self.register_buffer("a_max_min", self._a_max_min(pid_a_max_min, self.action_dim), persistent=False)
+            self._register_t_trs_max(pid_t_trs_max, self.t_trs_min)
             self._register_action_zero(action_space)
         else:
             out_dims["mu"] = self.action_dim
@@ -359,6 +375,35 @@ class QuadraticQNetwork(BaseModel):
                              f"that use every index from 0 to their maximum, got {groups!r}")  # fmt: skip
         return th.as_tensor(groups, dtype=th.long)
 
+    @staticmethod
+    def _a_max_min(a_min: float | list[float], n_actions: int) -> th.Tensor | None:
+        entries = _as_list(a_min)
+        values = np.array([v if _is_number(v) else np.nan for v in entries], dtype=float)
+        if values.size not in (1, n_actions) or not ((values >= 0) & (values < 1)).all():
+            raise ValueError(f"pid_a_max_min must be in [0, 1), one value or a list of {n_actions} (one per action "
+                             f"dimension), got {a_min!r}")  # fmt: skip
+        if not values.any():
+            return None  # the paper's a_max = sigmoid(x): no extra op
+        return th.as_tensor(np.broadcast_to(values, (n_actions,)).copy(), dtype=th.float32)
+
+    def _register_t_trs_max(self, t_max: float | list[float | None] | None, t_min: th.Tensor) -> None:
+        if t_max is None:
+            self.t_trs_max = self.t_trs_capped = None
+            return
+        entries = _as_list(t_max)
+        values = np.array([np.inf if v is None else v if _is_number(v) else np.nan for v in entries], dtype=float)
+        n_errors = len(t_min)
+        if values.size not in (1, n_errors) or not (values > t_min.numpy()).all():
+            raise ValueError(f"pid_t_trs_max must be above pid_t_trs_min, one value or a list of {n_errors} (one per "
+                             f"control-error channel, None for no bound), got {t_max!r}")  # fmt: skip
+        values = np.broadcast_to(values, (n_errors,))
+        capped = np.isfinite(values)
+        # Uncapped channels get a finite stand-in: th.where would turn an infinite branch's zero gradient into NaN.
+        span = np.where(capped, values - t_min.numpy(), 1.0)
+        self.register_buffer("t_trs_span", th.as_tensor(span, dtype=th.float32), persistent=False)
+        self.register_buffer("t_trs_capped", th.as_tensor(capped), persistent=False)
+        self.t_trs_max = values
+
     def _register_action_zero(self, action_space: spaces.Box) -> None:
         low, high = action_space.low.flatten(), action_space.high.flatten()
         # The physical zero action in the normalised box (centre when zero is outside the bounds).
@@ -396,12 +441,23 @@ class QuadraticQNetwork(BaseModel):
             outputs.update(zip(group[select], net(features[own], None if every else select), strict=True))
         return outputs
 
+    def raw_t_trs(self, heads: dict[str, th.Tensor]) -> th.Tensor:
+        """The T_trs head's raw output per control-error channel (channels of one ``pid_t_trs_groups`` index share it)."""
+        return heads["t_trs"] if self.t_trs_group is None else heads["t_trs"].index_select(1, self.t_trs_group)
+
     def pid_terms(self, heads: dict[str, th.Tensor]) -> tuple[th.Tensor, th.Tensor, th.Tensor]:
-        """a_max ∈ (0, 1), β_sen > 0 and T_trs ≥ ``pid_t_trs_min`` (per channel, shared by ``pid_t_trs_groups``)."""
+        """
+        a_max ∈ [``pid_a_max_min``, 1), β_sen > 0 and T_trs ≥ ``pid_t_trs_min`` (per channel, shared by
+        ``pid_t_trs_groups``), below ``pid_t_trs_max`` where it is set.
+        """
         a_max = th.sigmoid(heads["a_max"])
+        if self.a_max_min is not None:
+            a_max = self.a_max_min + (1.0 - self.a_max_min) * a_max
         beta_sen = F.softplus(heads["beta_sen"]) + 1e-4
-        raw_t_trs = heads["t_trs"] if self.t_trs_group is None else heads["t_trs"].index_select(1, self.t_trs_group)
+        raw_t_trs = self.raw_t_trs(heads)
         t_trs = self.t_trs_min + F.softplus(raw_t_trs)
+        if self.t_trs_capped is not None:
+            t_trs = th.where(self.t_trs_capped, self.t_trs_min + self.t_trs_span * th.sigmoid(raw_t_trs), t_trs)
         return a_max, beta_sen, t_trs
 
     def mu_from_heads(self, obs: PyTorchObs, heads: dict[str, th.Tensor]) -> th.Tensor:
@@ -488,6 +544,11 @@ class QuadraticQNetwork(BaseModel):
             low, high = th.aminmax(x.detach()) if two_sided else (x.detach().min(), None)
             if low.item() < -bound or (high is not None and high.item() > bound):
                 penalties.append(F.mse_loss(x, x.clamp(-bound, bound) if two_sided else x.clamp(min=-bound)))
+        if self.action_net == "pid" and self.t_trs_capped is not None:
+            # A capped T_trs saturates a sigmoid on its upper side too.
+            x = self.raw_t_trs(heads)[:, self.t_trs_capped]
+            if x.numel() and x.detach().max().item() > bound:
+                penalties.append(F.mse_loss(x, x.clamp(max=bound)))
         return sum(penalties) if penalties else None
 
     def state_values(self, obs: PyTorchObs) -> th.Tensor:
@@ -586,6 +647,14 @@ class QuadQPolicy(BasePolicy):
     :param pid_t_trs_groups: Per control-error channel, which T_trs it uses, e.g. ``[0, 0, 1, 2]``: the joint merge's
         two lateral channels share one T_trs, so eq. 6 weighs the offset and the lateral speed error with the same
         transition time (the paper's eq. 6 has one T_trs per action). ``None`` (default): one T_trs per channel
+    :param pid_a_max_min: Lower bound of a_max, the saturated action as a fraction of the room in the box: one value
+        for every action dimension, or a list with one per dimension, in [0, 1); a_max = a_min + (1 − a_min) σ(x).
+        The TD loss can drive a_max towards 0, leaving μ no authority on that axis (the joint merge's yaw: a_max 0.13,
+        docs/results/README.md). 0 (default): a_max = σ(x), the paper's
+    :param pid_t_trs_max: Upper bound of T_trs: one value for every control-error channel, or a list with one per
+        channel (``None`` for an unbounded one), each above its ``pid_t_trs_min``; a capped channel has
+        T_trs = T_min + (T_max − T_min) σ(x). A large T_trs makes eq. 6's gains 1/T_trs² and 1/T_trs vanish (the joint
+        merge's lateral channels at 3.5-15.5 s). ``None`` (default): T_trs = T_min + softplus(x), unbounded
     """
 
     q_net: QuadraticQNetwork
@@ -614,6 +683,8 @@ class QuadQPolicy(BasePolicy):
         pid_rate_mask: list[float] | None = None,
         excluded_features: dict[str, list[int]] | None = None,
         pid_t_trs_groups: list[int] | None = None,
+        pid_a_max_min: float | list[float] = 0.0,
+        pid_t_trs_max: float | list[float | None] | None = None,
     ) -> None:
         if not isinstance(action_space, spaces.Box):
             raise UnsupportedActionSpaceError(action_space)
@@ -641,7 +712,13 @@ class QuadQPolicy(BasePolicy):
         if t_trs_min.ndim > 1 or t_trs_min.size == 0 or not (np.isfinite(t_trs_min) & (t_trs_min > 0)).all():
             raise ValueError(f"pid_t_trs_min must be > 0 and finite, one value or one per control-error channel, "
                              f"got {pid_t_trs_min!r}")  # fmt: skip
-        for name, option in (("pid_rate_mask", pid_rate_mask), ("pid_t_trs_groups", pid_t_trs_groups)):
+        pid_options = {
+            "pid_rate_mask": pid_rate_mask,
+            "pid_t_trs_groups": pid_t_trs_groups,
+            "pid_a_max_min": None if pid_a_max_min == 0 else pid_a_max_min,
+            "pid_t_trs_max": pid_t_trs_max,
+        }
+        for name, option in pid_options.items():
             if option is not None and self.action_net != "pid":
                 raise ValueError(f"{name} is an option of the PID action network, not of action_net={self.action_net!r}")
         if mu_preactivation_bound is not None and not mu_preactivation_bound > 0:
@@ -665,6 +742,8 @@ class QuadQPolicy(BasePolicy):
             "pid_rate_mask": pid_rate_mask,
             "excluded_features": excluded_features,
             "pid_t_trs_groups": pid_t_trs_groups,
+            "pid_a_max_min": pid_a_max_min,
+            "pid_t_trs_max": pid_t_trs_max,
         }
         self._build(lr_schedule)
 
@@ -826,6 +905,8 @@ class QuadQPolicy(BasePolicy):
                 pid_rate_mask=self.net_args["pid_rate_mask"],
                 excluded_features=self.net_args["excluded_features"],
                 pid_t_trs_groups=self.net_args["pid_t_trs_groups"],
+                pid_a_max_min=self.net_args["pid_a_max_min"],
+                pid_t_trs_max=self.net_args["pid_t_trs_max"],
             )
         )
         return data
@@ -864,6 +945,8 @@ class CnnPolicy(QuadQPolicy):
     :param pid_rate_mask: Per control-error channel, whether eq. 6's derivative term is kept (see ``QuadQPolicy``)
     :param excluded_features: Entries of a Dict observation that no head reads (see ``QuadQPolicy``)
     :param pid_t_trs_groups: Per control-error channel, which T_trs it uses (see ``QuadQPolicy``)
+    :param pid_a_max_min: Lower bound of a_max, per action dimension (see ``QuadQPolicy``)
+    :param pid_t_trs_max: Upper bound of T_trs, per control-error channel (see ``QuadQPolicy``)
     """
 
     def __init__(
@@ -889,6 +972,8 @@ class CnnPolicy(QuadQPolicy):
         pid_rate_mask: list[float] | None = None,
         excluded_features: dict[str, list[int]] | None = None,
         pid_t_trs_groups: list[int] | None = None,
+        pid_a_max_min: float | list[float] = 0.0,
+        pid_t_trs_max: float | list[float | None] | None = None,
     ) -> None:
         super().__init__(
             observation_space,
@@ -912,4 +997,6 @@ class CnnPolicy(QuadQPolicy):
             pid_rate_mask,
             excluded_features,
             pid_t_trs_groups,
+            pid_a_max_min,
+            pid_t_trs_max,
         )
