@@ -1,0 +1,114 @@
+!!python/object/apply:collections.OrderedDict
+- - - algo
+    - quadq
+  - - conf_file
+    - /work/runsrc/zoo_configs/quadq_fast.yml
+  - - device
+    - auto
+  - - env
+    - RampMergeJoint-v0
+  - - env_kwargs
+    - null
+  - - eval_env_kwargs
+    - null
+  - - eval_episodes
+    - 5
+  - - eval_freq
+    - 25000
+  - - gym_packages
+    - []
+  - - hyperparams
+    - gamma: 0.999
+      policy_kwargs:
+        excluded_features:
+          control_error_rate:
+          - 3
+          observation:
+          - 1
+          - 12
+          - 13
+        pid_a_max_min:
+        - 0.5
+        - 0.0
+        pid_rate_mask:
+        - 1
+        - 1
+        - 1
+        - 0
+        pid_t_trs_groups:
+        - 0
+        - 0
+        - 1
+        - 2
+        pid_t_trs_max:
+        - 2.0
+        - 2.0
+        - null
+        - null
+        twin_value: true
+  - - log_folder
+    - /work/runs/merge_bounds/runs/quadq-fast-gamma-0.999-shared-lateral-t-trs-yaw-bounds/RampMergeJoint-v0/seed4
+  - - log_interval
+    - -1
+  - - max_total_trials
+    - null
+  - - n_eval_envs
+    - 1
+  - - n_evaluations
+    - null
+  - - n_jobs
+    - 1
+  - - n_startup_trials
+    - 10
+  - - n_timesteps
+    - 200000
+  - - n_trials
+    - 500
+  - - no_optim_plots
+    - false
+  - - num_threads
+    - 1
+  - - optimization_log_path
+    - null
+  - - optimize_hyperparameters
+    - false
+  - - progress
+    - false
+  - - pruner
+    - median
+  - - sampler
+    - tpe
+  - - save_freq
+    - -1
+  - - save_replay_buffer
+    - false
+  - - seed
+    - 4
+  - - storage
+    - null
+  - - study_name
+    - null
+  - - tensorboard_log
+    - ''
+  - - track
+    - false
+  - - trained_agent
+    - ''
+  - - trial_id
+    - null
+  - - truncate_last_trajectory
+    - true
+  - - uuid
+    - false
+  - - vec_env
+    - dummy
+  - - verbose
+    - 1
+  - - wandb_entity
+    - null
+  - - wandb_group
+    - null
+  - - wandb_project_name
+    - sb3
+  - - wandb_tags
+    - []
