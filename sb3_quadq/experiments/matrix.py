@@ -179,7 +179,7 @@ ENTRIES = {
     ),
     # And bounds on the yaw's PID terms: its seed 2 collapsed to a_max 0.13 (saturated, β_sen 8-15), with the lateral
     # T_trs at 3.5 s in its merge_failed and 15.5 s in its offroad endings; fixed gains with T_trs ≤ 1 s succeed 98 %.
-    # Seeds 0-2 at 200k: 76, 86, 91 % (84 % pooled; docs/results/README.md, "The yaw's PID bounded").
+    # Seeds 0-2 at 200k: 76, 86, 91 % (84 % pooled), seeds 3-4: 91, 90 % (docs/results/README.md, "The yaw's PID bounded").
     "quadq-fast-gamma-0.999-shared-lateral-t-trs-yaw-bounds": Entry(
         "quadq", "QuadQ-fast, γ 0.999, one lateral T_trs ≤ 2 s, yaw a_max ≥ 0.5", overrides={"gamma": 0.999},
         conf_file=FAST,
