@@ -9,6 +9,9 @@ return's optimum is from the failures") found the `merge_failed` endings to be l
 
     python docs/results/joint_merge_pilots/replay_failures.py RUN/checkpoints/checkpoint_04_66667_steps.zip \\
         --config '{"merge_failed_penalty": -300, ...}' --csv episodes.csv
+
+``--trace EPISODE`` prints one test episode of the first model step by step instead (docs/results/README.md, "The
+yaw's PID bounded").
 """
 
 import argparse
@@ -63,14 +66,36 @@ def replay(policy, env, seed: int) -> dict:
             **dict(zip(PID_COLUMNS, np.median(pid[-LAST_STEPS:], axis=0), strict=True))}  # fmt: skip
 
 
+def trace(policy, env, seed: int, every: int = 3) -> None:
+    """Print, every ``every`` steps from the merge command on, the ego's position, lane frame and action."""
+    u = env.unwrapped
+    obs, _ = env.reset(seed=seed)
+    done, step = False, 0
+    while not done:
+        action = policy.predict({k: v[None] for k, v in obs.items()}, deterministic=True)[0][0]
+        obs, _, terminated, truncated, info = env.step(action)
+        done, step = terminated or truncated, step + 1
+        if u.merge_commanded and step % every == 0:
+            lateral, heading, _ = u._lane_frame()
+            print(f"t {u.time:5.1f} s  x {u.vehicle.position[0]:6.1f}  y {u.vehicle.position[1]:5.2f}  offset {lateral:+.2f}"
+                  f"  heading error {heading:+.3f}  aligned {u._aligned()}  merged {u.merged}"
+                  f"  action {action[0]:+.2f} {action[1]:+.2f}")  # fmt: skip
+    print(info["termination_reason"])
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("models", nargs="*", help="QuadQ model files (the PD always runs)")
     parser.add_argument("--config", type=json.loads, default={}, help="env config overrides (JSON)")
     parser.add_argument("--episodes", type=int, default=100)
     parser.add_argument("--csv", default=None)
+    parser.add_argument("--trace", type=int, default=None, metavar="EPISODE",
+                        help="print one test episode of the first model step by step from the merge command on")
     args = parser.parse_args()
     env = gym.make("RampMergeJoint-v0", config=args.config)
+    if args.trace is not None:
+        trace(QuadQ.load(args.models[0], device="cpu"), env, SCENARIO_SEED + args.trace)
+        return
     policies = {"pd": ReferencePolicy("pd", env), **{path: QuadQ.load(path, device="cpu") for path in args.models}}
     rows = [{"policy": name, "episode": i, **replay(policy, env, SCENARIO_SEED + i)}
             for name, policy in policies.items() for i in range(args.episodes)]  # fmt: skip
