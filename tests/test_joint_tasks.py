@@ -387,3 +387,26 @@ def test_train_py_on_joint_task(tmp_path, algo, conf, env_id):
     assert plots.task_figure(env_id).height > 4.2  # two plots per panel
     if conf == "quadq_fast.yml":  # the lane change mirrors its replayed transitions, the merge has no mirror image
         assert RunFolder(folder).hyperparams(env_id)["mirror_augmentation"] == (env_id == "LaneChangeJoint-v0")
+
+
+def test_replay_failures_trace_prints_the_episode_from_the_merge_command(tmp_path, capsys, monkeypatch):
+    """docs/results/joint_merge_pilots/replay_failures.py --trace: one test episode of a saved QuadQ, a line per third
+    step from the merge command on (time rising, the action inside the env's box), then how the episode ended."""
+    import runpy
+
+    from sb3_quadq.envs.ramp_merge import FAILURES
+
+    env = gym.make("RampMergeJoint-v0")
+    path = tmp_path / "model.zip"
+    QuadQ("QuadQPolicy", env, seed=0, policy_kwargs={"pid_a_max_min": [0.5, 0.0]}).save(path)
+    script = Path(__file__).parents[1] / "docs/results/joint_merge_pilots/replay_failures.py"
+    monkeypatch.setattr(sys, "argv", ["replay_failures.py", str(path), "--trace", "0"])
+    runpy.run_path(str(script), run_name="__main__")
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[-1] in (*FAILURES, "success", "offroad", "timeout")
+    steps = [line.split() for line in lines[:-1]]
+    assert steps and all(fields[0] == "t" and fields[-3] == "action" for fields in steps)
+    times = [float(fields[1]) for fields in steps]
+    actions = np.array([[float(v) for v in fields[-2:]] for fields in steps])
+    assert times == sorted(times)
+    assert (actions >= env.action_space.low - 0.01).all() and (actions <= env.action_space.high + 0.01).all()
