@@ -288,9 +288,12 @@ def test_pid_a_max_floor_and_t_trs_cap():
     assert penalty is not None and th.isclose(penalty, th.tensor(4.0))
     plain = QuadQPolicy(obs_space, action_space, ConstantSchedule(1e-3)).q_net
     assert plain.a_max_min is None and plain.t_trs_capped is None and plain.mu_bound_penalty(over) is None
+    as_arrays = QuadQPolicy(obs_space, action_space, ConstantSchedule(1e-3), pid_a_max_min=np.array([0.5, 0.0]),
+                            pid_t_trs_max=np.array([2.0, 2.0, 3.0, 3.0])).q_net  # fmt: skip
+    assert th.equal(as_arrays.a_max_min, q_net.a_max_min) and as_arrays.t_trs_capped.all()
     saved = policy._get_constructor_parameters()
     assert saved["pid_a_max_min"] == [0.5, 0.0] and saved["pid_t_trs_max"] == [2.0, 2.0, None, None]
-    for bad in (1.0, -0.1, [], [0.5, 0.5, 0.5], True, "0.5", [0.5, float("nan")]):
+    for bad in (1.0, -0.1, [], [0.5, 0.5, 0.5], True, "0.5", [0.5, float("nan")], np.zeros((2, 2))):
         with pytest.raises(ValueError, match="pid_a_max_min must be in \\[0, 1\\), one value or a list of 2"):
             QuadQPolicy(obs_space, action_space, ConstantSchedule(1e-3), pid_a_max_min=bad)
     for bad in (0.1, 0.05, [2.0, 2.0], [2.0, 2.0, 0.0, None], "2", [True, 2.0, 2.0, 2.0], float("nan")):

@@ -88,6 +88,8 @@ def pid_action(
 
 
 def _as_list(value: object) -> list:
+    if isinstance(value, np.ndarray):
+        return value.tolist() if value.ndim == 1 else [value.tolist()]  # a 2-D array stays one (refused) entry
     return list(value) if isinstance(value, list | tuple) else [value]
 
 
@@ -715,7 +717,7 @@ class QuadQPolicy(BasePolicy):
         pid_options = {
             "pid_rate_mask": pid_rate_mask,
             "pid_t_trs_groups": pid_t_trs_groups,
-            "pid_a_max_min": None if pid_a_max_min == 0 else pid_a_max_min,
+            "pid_a_max_min": None if all(_is_number(v) and v == 0 for v in _as_list(pid_a_max_min)) else pid_a_max_min,
             "pid_t_trs_max": pid_t_trs_max,
         }
         for name, option in pid_options.items():
