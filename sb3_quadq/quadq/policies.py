@@ -390,7 +390,7 @@ class QuadraticQNetwork(BaseModel):
 
     def _register_t_trs_max(self, t_max: float | list[float | None] | None, t_min: th.Tensor) -> None:
         if t_max is None:
-            self.t_trs_max = self.t_trs_capped = None
+            self.t_trs_capped = None
             return
         entries = _as_list(t_max)
         values = np.array([np.inf if v is None else v if _is_number(v) else np.nan for v in entries], dtype=float)
@@ -404,7 +404,6 @@ class QuadraticQNetwork(BaseModel):
         span = np.where(capped, values - t_min.numpy(), 1.0)
         self.register_buffer("t_trs_span", th.as_tensor(span, dtype=th.float32), persistent=False)
         self.register_buffer("t_trs_capped", th.as_tensor(capped), persistent=False)
-        self.t_trs_max = values
 
     def _register_action_zero(self, action_space: spaces.Box) -> None:
         low, high = action_space.low.flatten(), action_space.high.flatten()
