@@ -16,6 +16,7 @@ import sb3_quadq.envs  # noqa: F401
 from sb3_quadq import QuadQ
 from sb3_quadq.quadq import quadq as quadq_module
 from sb3_quadq.quadq.buffers import FlatDictNStepReplayBuffer, FlatDictObs, FlatDictReplayBuffer
+from sb3_quadq.quadq.policies import StackedMLP
 from sb3_quadq.quadq.quadq import flush_denormals, fused_adam_step
 
 # Each optimisation, and how to turn it off.
@@ -25,7 +26,17 @@ OPTIMISATIONS = {
     "flushed denormals": lambda mp, kwargs: mp.setattr(quadq_module, "flush_denormals", contextlib.nullcontext),
     "flat observations to act": lambda mp, kwargs: kwargs.update(_flat_observations=False),
     "mode switches without module walks": lambda mp, kwargs: kwargs.update(_plain_train_modules=None),
+    "weight views made once for acting and the target": lambda mp, kwargs: mp.setattr(
+        StackedMLP, "_plain_layers", lambda self, select: _sliced(self.layers(self.flat.detach()), select)
+    ),
+    "head outputs by one unbind": lambda mp, kwargs: mp.setattr(
+        StackedMLP, "_outputs", lambda self, out, indices: [out[j, :, : self.out_dims[k]] for j, k in enumerate(indices)]
+    ),
 }
+
+
+def _sliced(layers, select):
+    return layers if select is None else [(weight[select], bias[select]) for weight, bias in layers]
 
 
 def _train(env_id: str, **kwargs) -> QuadQ:
@@ -299,3 +310,30 @@ def test_flush_denormals_restores_the_mode():
         assert _denormals_flushed()  # already on before: left on
     finally:
         th.set_flush_denormal(False)
+
+
+def test_weight_views_follow_the_parameter():
+    """The cached views read the parameter as it is now: after an in-place update, a new dtype, a load and a copy."""
+    th.manual_seed(0)
+    net, x = StackedMLP(5, [8], [1, 2], th.nn.ReLU), th.randn(3, 5)
+
+    def check(network, inputs):
+        with th.no_grad():
+            fast = network(inputs)
+        expected = network._outputs(network._last_layer(inputs, network.layers(network.flat.detach())), range(2))
+        assert all(th.equal(a, b) for a, b in zip(fast, expected, strict=True))
+        return fast
+
+    before = check(net, x)
+    with th.no_grad():
+        net.flat.mul_(2.0)  # as the optimizer and the target update do
+    assert not th.equal(check(net, x)[0], before[0])
+    copy = pickle.loads(pickle.dumps(net))
+    with th.no_grad():
+        copy.flat.add_(1.0)
+    check(copy, x)
+    assert not th.equal(check(copy, x)[0], check(net, x)[0])
+    net.double()
+    check(net, x.double())
+    net.load_state_dict({"flat": th.zeros_like(net.flat)})
+    assert all(th.equal(out, th.zeros_like(out)) for out in check(net, x.double()))
