@@ -26,6 +26,7 @@ OPTIMISATIONS = {
     "flushed denormals": lambda mp, kwargs: mp.setattr(quadq_module, "flush_denormals", contextlib.nullcontext),
     "flat observations to act": lambda mp, kwargs: kwargs.update(_flat_observations=False),
     "mode switches without module walks": lambda mp, kwargs: kwargs.update(_plain_train_modules=None),
+    "eq. 6-7 without the ops that multiply by 1 or add 0": lambda mp, kwargs: kwargs.update(_every_pid_op=True),
     "weight views made once for acting and the target": lambda mp, kwargs: mp.setattr(
         StackedMLP, "_plain_layers", lambda self, select: _sliced(self.layers(self.flat.detach()), select)
     ),
@@ -41,7 +42,11 @@ def _sliced(layers, select):
 
 def _train(env_id: str, **kwargs) -> QuadQ:
     policy_attributes = {key: kwargs.pop(key) for key in ("_flat_observations", "_plain_train_modules") if key in kwargs}
+    every_pid_op = kwargs.pop("_every_pid_op", False)
     model = QuadQ("QuadQPolicy", env_id, learning_starts=100, buffer_size=5_000, gamma=0.99, seed=4, **kwargs)
+    for q_net in (model.q_net, model.q_net_target) if every_pid_op else ():
+        assert q_net.full_rate  # every rate term kept (and LaneChange-v0's box is centred on zero, RampMerge-v1's not)
+        q_net.zero_centred = q_net.full_rate = False
     if "_flat_observations" in policy_attributes:
         model.policy.flat_observations = policy_attributes["_flat_observations"]
     if "_plain_train_modules" in policy_attributes:
@@ -65,6 +70,8 @@ def fast_models():
 def test_each_optimisation_changes_no_weight(fast_models, monkeypatch, env_id, name):
     if env_id == "Pendulum-v1" and name in ("flat replay buffer", "flat observations to act"):
         pytest.skip("a Box observation has no Dict path")
+    if env_id == "Pendulum-v1" and name.startswith("eq. 6-7"):
+        pytest.skip("the MLP action network has no eq. 6-7")
     kwargs: dict = {}
     OPTIMISATIONS[name](monkeypatch, kwargs)
     slow = _train(env_id, **kwargs)
@@ -73,6 +80,12 @@ def test_each_optimisation_changes_no_weight(fast_models, monkeypatch, env_id, n
     fast_state, slow_state = _state(fast), _state(slow)
     assert len(fast_state) == len(slow_state)
     assert all(th.equal(a, b) for a, b in zip(fast_state, slow_state, strict=True))
+
+
+def test_eq_6_7_on_a_box_centred_on_zero_changes_no_weight():
+    fast, slow = _train("LaneChange-v0"), _train("LaneChange-v0", _every_pid_op=True)
+    assert fast.q_net.zero_centred and not slow.q_net.zero_centred
+    assert all(th.equal(a, b) for a, b in zip(_state(fast), _state(slow), strict=True))
 
 
 def test_the_comparison_sees_a_change(fast_models):

@@ -109,6 +109,25 @@ def test_tensorboard_logging(tmp_path):
     assert all(event.value < 0 for event in accumulator.Scalars("train/m_eigenvalue_mean"))
 
 
+@pytest.mark.parametrize("m_structure", ["full", "diagonal"])
+def test_train_stats_are_their_formulas(m_structure):
+    """The logged train/ values of one batch, recomputed: mean Q and V, mean eigenvalue of M, μ saturated, penalty."""
+    model = QuadQ("QuadQPolicy", "RampMergeJoint-v0", seed=0, policy_kwargs=dict(m_structure=m_structure), **FAST)
+    model.learn(100)
+    batch = model.replay_buffer.sample(32)
+    out = model.q_net(batch.observations, batch.actions)
+    out["mu"] = th.cat([out["mu"][:4].sign(), out["mu"][4:]]).detach()  # 4 of the 32 actions saturated (times 2 dims)
+    recorded = {}
+    model.logger.record = lambda key, value, exclude=None: recorded.__setitem__(key, value)
+    for penalty in (None, th.tensor(0.25)):
+        model._record_train_stats(1.5, out, penalty, pretraining=False)
+        m_eigenvalues = th.linalg.eigvalsh(model.q_net.m_from_l(out["l"]))
+        expected = {"train/loss": 1.5, "train/q_mean": out["q"].mean().item(), "train/value_mean": out["value"].mean().item(),
+                    "train/m_eigenvalue_mean": m_eigenvalues.mean().item(), "train/mu_saturated_fraction": 8 / 64,
+                    "train/mu_bound_penalty": 0.0 if penalty is None else 0.25, "train/pretraining": 0}  # fmt: skip
+        assert {key: recorded[key] for key in expected} == pytest.approx(expected, rel=1e-5)
+
+
 @pytest.mark.parametrize("mu_smoothness_coef", [0.0, 1.0])
 def test_pretraining_freezes_mu_then_trains_everything(point_mass_env, mu_smoothness_coef):
     model = QuadQ("QuadQPolicy", point_mass_env, seed=0, learning_starts=64, pretrain_steps=30, target_update_interval=1000,

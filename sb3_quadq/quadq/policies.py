@@ -58,10 +58,10 @@ def pid_action(
     beta_sen: th.Tensor,
     t_trs: th.Tensor,
     error_to_action: th.Tensor,
-    action_zero: th.Tensor | float = 0.0,
-    range_pos: th.Tensor | float = 1.0,
-    range_neg: th.Tensor | float = 1.0,
-    rate_mask: th.Tensor | float = 1.0,
+    action_zero: th.Tensor | float | None = None,
+    range_pos: th.Tensor | float | None = None,
+    range_neg: th.Tensor | float | None = None,
+    rate_mask: th.Tensor | float | None = None,
 ) -> th.Tensor:
     """
     The PID-shaped action of the paper's action network, in the normalised action box.
@@ -76,15 +76,19 @@ def pid_action(
     :param beta_sen: sensitivity, > 0, shape (batch, n_actions)
     :param t_trs: transition time, > 0, shape (batch, n_errors)
     :param error_to_action: (n_actions, n_errors) matrix that sums error channels into action dimensions
-    :param action_zero: the physical zero action in the normalised box, shape (n_actions,)
-    :param range_pos: room in the box above ``action_zero``
+    :param action_zero: the physical zero action in the normalised box, shape (n_actions,); ``None``: 0
+    :param range_pos: room in the box above ``action_zero``; ``None``: 1 (with ``range_neg``)
     :param range_neg: room in the box below ``action_zero``
-    :param rate_mask: per error channel, 1 keeps the derivative term f'(Δs) / T_trs, 0 drops it, shape (n_errors,)
+    :param rate_mask: per error channel, 1 keeps the derivative term f'(Δs) / T_trs, 0 drops it, shape (n_errors,);
+        ``None``: every channel keeps it
     :return: the action μ(s), shape (batch, n_actions), inside [-1, 1]
     """
-    a_tmp = (control_error / t_trs**2 + rate_mask * control_error_rate / t_trs) @ error_to_action.T  # eq. 6
-    room = th.where(a_tmp >= 0, range_pos, range_neg)
-    return action_zero + room * a_max * th.tanh(beta_sen * a_tmp)  # eq. 7
+    # A None skips an op that would multiply by 1 or add 0 (the same values): 5 ops fewer on a box centred on zero.
+    rate_term = control_error_rate if rate_mask is None else rate_mask * control_error_rate
+    a_tmp = (control_error / t_trs**2 + rate_term / t_trs) @ error_to_action.T  # eq. 6
+    scale = a_max if range_pos is None else th.where(a_tmp >= 0, range_pos, range_neg) * a_max
+    action = scale * th.tanh(beta_sen * a_tmp)  # eq. 7
+    return action if action_zero is None else action_zero + action
 
 
 def _as_list(value: object) -> list:
@@ -296,6 +300,7 @@ class QuadraticQNetwork(BaseModel):
             self.register_buffer("error_to_action", self._error_to_action_matrix(pid_error_to_action, n_errors))
             # Not persistent: rebuilt from the constructor argument, so models saved before the option load as they were.
             self.register_buffer("rate_mask", self._rate_mask(pid_rate_mask, n_errors), persistent=False)
+            self.full_rate = bool(self.rate_mask.all())
             self.register_buffer("t_trs_min", self._t_trs_min(pid_t_trs_min, n_errors), persistent=False)
             self.register_buffer("t_trs_group", t_trs_group, persistent=False)
             self.register_buffer("a_max_min", self._a_max_min(pid_a_max_min, self.action_dim), persistent=False)
@@ -440,6 +445,7 @@ class QuadraticQNetwork(BaseModel):
         self.register_buffer("action_zero", th.as_tensor(zero, dtype=th.float32))
         self.register_buffer("range_pos", th.as_tensor(1.0 - zero, dtype=th.float32))
         self.register_buffer("range_neg", th.as_tensor(1.0 + zero, dtype=th.float32))
+        self.zero_centred = not zero.any()  # then eq. 7 needs neither the shift nor the room on each side
 
     def extract_features(self, obs: PyTorchObs, features_extractor: BaseFeaturesExtractor) -> th.Tensor:  # type: ignore[override]
         # A FlatDictObs already holds what CombinedExtractor computes: one copy and several ops fewer per batch.
@@ -503,10 +509,8 @@ class QuadraticQNetwork(BaseModel):
             beta_sen,
             t_trs,
             self.error_to_action,
-            self.action_zero,
-            self.range_pos,
-            self.range_neg,
-            self.rate_mask,
+            *((None, None, None) if self.zero_centred else (self.action_zero, self.range_pos, self.range_neg)),
+            None if self.full_rate else self.rate_mask,
         )
 
     def l_matrix(self, l_raw: th.Tensor) -> th.Tensor:

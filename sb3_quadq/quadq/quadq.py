@@ -551,23 +551,23 @@ class QuadQ(OffPolicyAlgorithm):
             polyak_update(self.batch_norm_stats, self.batch_norm_stats_target, 1.0)
 
     def _record_train_stats(self, loss: float, out: dict, penalty: th.Tensor | None, pretraining: bool) -> None:
+        l_mat, mu = out["l"], out["mu"]
         with th.no_grad():
-            l_mat = out["l"]
-            # Mean eigenvalue of M = trace(M) / n = −½ ‖L‖²_F / n.
-            m_eig_mean = -0.5 * (l_mat**2).flatten(1).sum(1).mean() / self.q_net.action_dim
-            mu_saturated = (out["mu"].abs() > 0.99).float().mean()
-            penalty_value = out["q"].new_zeros(()) if penalty is None else penalty.detach()
-            # One conversion to Python floats for all of them (0.1 ms less than one .item() each, at every train call).
-            q_mean, value_mean, m_eig, saturated, penalty_mean = th.stack(
-                [out["q"].mean(), out["value"].mean(), m_eig_mean, mu_saturated, penalty_value]
+            # Sums, scaled after one conversion to Python floats for all of them: at every train call, so few ops.
+            sums = [out["q"].mean(), out["value"].mean(), l_mat.square().sum(), (mu.abs() > 0.99).sum()]
+            q_mean, value_mean, l_squared, n_saturated, *penalty_mean = th.stack(
+                [*sums, *([] if penalty is None else [penalty.detach()])]
             ).tolist()
+        # Mean eigenvalue of M = trace(M) / n = −½ ‖L‖²_F / n, over the batch.
+        m_eig = -0.5 * l_squared / (len(l_mat) * self.q_net.action_dim)
+        saturated = n_saturated / mu.numel()
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         self.logger.record("train/loss", loss)
         self.logger.record("train/q_mean", q_mean)
         self.logger.record("train/value_mean", value_mean)
         self.logger.record("train/m_eigenvalue_mean", m_eig)
         self.logger.record("train/mu_saturated_fraction", saturated)
-        self.logger.record("train/mu_bound_penalty", penalty_mean)
+        self.logger.record("train/mu_bound_penalty", penalty_mean[0] if penalty_mean else 0.0)
         self.logger.record("train/pretraining", int(pretraining))
 
     def _raise_non_finite(self, loss_value: float, out: dict[str, th.Tensor], target: th.Tensor) -> None:
