@@ -165,13 +165,15 @@ class StackedMLP(nn.Module):
 
     def _plain_layers(self, select: slice | None) -> list[tuple[th.Tensor, th.Tensor]]:
         """The layers as views of the flat parameter's data, cached (the optimizer updates it in place)."""
-        # Keyed by the storage: ``.to()`` and ``.double()`` give the parameter new data.
-        key = (self.flat.data_ptr(), self.flat.dtype, self.flat.device)
+        # Keyed by the storage (``.to()`` and ``.double()`` give the parameter new data), then by the selection.
+        storage = (self.flat.data_ptr(), self.flat.dtype, self.flat.device)
         cache = self.__dict__.get("_plain_layer_cache")
-        if cache is None or cache[0] != key:
-            cache = self.__dict__["_plain_layer_cache"] = (key, self.layers(self.flat.detach()))
-        layers = cache[1]
-        return layers if select is None else [(weight[select], bias[select]) for weight, bias in layers]
+        if cache is None or cache[0] != storage:
+            cache = self.__dict__["_plain_layer_cache"] = (storage, {None: self.layers(self.flat.detach())})
+        key = None if select is None else (select.start, select.stop, select.step)
+        if key not in cache[1]:
+            cache[1][key] = [(weight[select], bias[select]) for weight, bias in cache[1][None]]
+        return cache[1][key]
 
     def __getstate__(self) -> dict[str, Any]:
         # A pickled or deep-copied network rebuilds its views of its own parameter.
