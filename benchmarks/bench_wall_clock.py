@@ -44,8 +44,9 @@ def main() -> None:
     long_train = train * args.extrapolate_to / args.steps
     print(f"train.py --algo quadq --env {args.env} --conf-file {args.conf_file} -n {args.steps} --seed {args.seed} "
           f"({platform.processor() or platform.machine()}), 12 checkpoints x 100 test episodes")  # fmt: skip
-    print(f"  measured: {timing['wall_seconds']:.0f} s wall-clock, training {train:.0f} s ({args.steps / train:.0f} steps/s), "
-          f"evaluation {evaluation:.0f} s ({evaluation / 12:.1f} s a checkpoint), share {timing['eval_share']:.1%}")  # fmt: skip
+    share = timing["eval_share"]
+    print(f"  measured: {timing['wall_seconds']:.0f} s wall-clock, training {train:.0f} s ({args.steps / train:.0f} "
+          f"steps/s), evaluation {evaluation:.0f} s ({evaluation / 12:.1f} s a checkpoint), share {share:.1%}")  # fmt: skip
     print(f"  extrapolated to {args.extrapolate_to}: {(long_train + evaluation) / 60:.1f} min wall-clock, "
           f"evaluation share {evaluation / (long_train + evaluation):.1%}  (target <= 5 %)")  # fmt: skip
 
