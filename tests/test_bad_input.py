@@ -116,8 +116,12 @@ def test_item12_predict_refuses_a_non_finite_observation():
     obs["control_error"][0] = np.nan
     with pytest.raises(ValueError, match="control_error"):
         model.predict(obs, deterministic=True)
+    with pytest.raises(ValueError, match="control_error"):
+        model.policy.predict(obs, deterministic=True)  # the policy checks it, for predict and the inspection methods
     obs["control_error"][0] = 0.0
     model.predict(obs, deterministic=True)
+    with pytest.raises(ValueError, match=r"The observation is not finite \(NaN or inf\)"):
+        QuadQ("MlpPolicy", "Pendulum-v1").predict(np.array([np.inf, 0.0, 0.0], dtype=np.float32))
 
 
 @pytest.mark.slow

@@ -91,6 +91,15 @@ def pid_action(
     return action if action_zero is None else action_zero + action
 
 
+def check_finite(observation: np.ndarray | dict[str, np.ndarray]) -> None:
+    """Raise ``ValueError`` for a float observation with a NaN or an inf, naming the Dict key."""
+    for key, value in observation.items() if isinstance(observation, dict) else [(None, observation)]:
+        array = np.asarray(value)
+        if array.dtype.kind == "f" and not np.isfinite(array).all():
+            where = f" (key {key!r})" if key is not None else ""
+            raise ValueError(f"The observation{where} is not finite (NaN or inf): {array!r}")
+
+
 def _as_list(value: object) -> list:
     if isinstance(value, np.ndarray):
         return value.tolist() if value.ndim == 1 else [value.tolist()]  # a 2-D array stays one (refused) entry
@@ -861,7 +870,9 @@ class QuadQPolicy(BasePolicy):
         return self.q_net.mu(observation)
 
     def obs_to_tensor(self, observation: np.ndarray | dict[str, np.ndarray]) -> tuple[PyTorchObs, bool]:
+        """As SB3's; a non-finite observation raises ``ValueError`` naming its key (the env raises on a NaN action)."""
         if not (isinstance(observation, dict) and self.flat_observations):
+            check_finite(observation)
             return super().obs_to_tensor(observation)
         # One concatenation instead of SB3's deep copy and one tensor per key: the same float32 values, 3x faster.
         columns, vectorized = [], False
@@ -869,8 +880,14 @@ class QuadQPolicy(BasePolicy):
             value = np.asarray(observation[key])
             vectorized = vectorized or is_vectorized_observation(value, space)
             columns.append(value.reshape(-1, math.prod(space.shape)))
-        flat = th.as_tensor(np.concatenate(columns, axis=1, dtype=np.float32), device=self.device)
-        return FlatDictObs.from_flat(flat, get_obs_shape(self.observation_space)), vectorized  # type: ignore[arg-type]
+        flat = np.concatenate(columns, axis=1, dtype=np.float32)
+        if not np.isfinite(flat).all():  # one check for every key
+            check_finite(observation)
+        if self._obs_shapes is None:
+            self._obs_shapes = get_obs_shape(self.observation_space)
+        return FlatDictObs.from_flat(th.as_tensor(flat, device=self.device), self._obs_shapes), vectorized  # type: ignore[arg-type]
+
+    _obs_shapes: dict[str, tuple[int, ...]] | None = None
 
     def _as_obs_tensor(self, obs: PyTorchObs | np.ndarray | dict[str, np.ndarray]) -> PyTorchObs:
         if isinstance(obs, th.Tensor) or (isinstance(obs, dict) and all(isinstance(v, th.Tensor) for v in obs.values())):

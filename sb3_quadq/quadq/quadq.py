@@ -600,21 +600,6 @@ class QuadQ(OffPolicyAlgorithm):
             progress_bar=progress_bar,
         )
 
-    def predict(
-        self,
-        observation: np.ndarray | dict[str, np.ndarray],
-        state: tuple[np.ndarray, ...] | None = None,
-        episode_start: np.ndarray | None = None,
-        deterministic: bool = False,
-    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
-        """As SB3's ``predict``; a non-finite observation raises ``ValueError`` (the env raises on a NaN action)."""
-        for key, value in observation.items() if isinstance(observation, dict) else [(None, observation)]:
-            array = np.asarray(value)
-            if array.dtype.kind == "f" and not np.isfinite(array).all():
-                where = f" (key {key!r})" if key is not None else ""
-                raise ValueError(f"The observation{where} is not finite (NaN or inf): {array!r}")
-        return super().predict(observation, state, episode_start, deterministic)
-
     @classmethod
     def load(cls: type[SelfQuadQ], path: str | pathlib.Path | io.BufferedIOBase, env: GymEnv | None = None,
              device: th.device | str = "auto", custom_objects: dict[str, Any] | None = None, print_system_info: bool = False,
