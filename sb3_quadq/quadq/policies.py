@@ -513,6 +513,7 @@ class QuadraticQNetwork(BaseModel):
         a_max, beta_sen, t_trs = self.pid_terms(heads)
         control_error = obs[CONTROL_ERROR_KEY].flatten(1).float()  # type: ignore[index]
         control_error_rate = obs[CONTROL_ERROR_RATE_KEY].flatten(1).float()  # type: ignore[index]
+        shifted = not self.zero_centred
         return pid_action(
             control_error,
             control_error_rate,
@@ -520,8 +521,10 @@ class QuadraticQNetwork(BaseModel):
             beta_sen,
             t_trs,
             self.error_to_action,
-            *((None, None, None) if self.zero_centred else (self.action_zero, self.range_pos, self.range_neg)),
-            None if self.full_rate else self.rate_mask,
+            action_zero=self.action_zero if shifted else None,
+            range_pos=self.range_pos if shifted else None,
+            range_neg=self.range_neg if shifted else None,
+            rate_mask=None if self.full_rate else self.rate_mask,
         )
 
     def l_matrix(self, l_raw: th.Tensor) -> th.Tensor:

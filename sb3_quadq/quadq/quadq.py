@@ -554,10 +554,11 @@ class QuadQ(OffPolicyAlgorithm):
         l_mat, mu = out["l"], out["mu"]
         with th.no_grad():
             # Sums, scaled after one conversion to Python floats for all of them: at every train call, so few ops.
-            sums = [out["q"].mean(), out["value"].mean(), l_mat.square().sum(), (mu.abs() > 0.99).sum()]
-            q_mean, value_mean, l_squared, n_saturated, *penalty_mean = th.stack(
-                [*sums, *([] if penalty is None else [penalty.detach()])]
-            ).tolist()
+            values = [out["q"].mean(), out["value"].mean(), l_mat.square().sum(), (mu.abs() > 0.99).sum()]
+            if penalty is not None:
+                values.append(penalty.detach())
+            q_mean, value_mean, l_squared, n_saturated, *rest = th.stack(values).tolist()
+        penalty_mean = rest[0] if rest else 0.0
         # Mean eigenvalue of M = trace(M) / n = −½ ‖L‖²_F / n, over the batch.
         m_eig = -0.5 * l_squared / (len(l_mat) * self.q_net.action_dim)
         saturated = n_saturated / mu.numel()
@@ -567,7 +568,7 @@ class QuadQ(OffPolicyAlgorithm):
         self.logger.record("train/value_mean", value_mean)
         self.logger.record("train/m_eigenvalue_mean", m_eig)
         self.logger.record("train/mu_saturated_fraction", saturated)
-        self.logger.record("train/mu_bound_penalty", penalty_mean[0] if penalty_mean else 0.0)
+        self.logger.record("train/mu_bound_penalty", penalty_mean)
         self.logger.record("train/pretraining", int(pretraining))
 
     def _raise_non_finite(self, loss_value: float, out: dict[str, th.Tensor], target: th.Tensor) -> None:
