@@ -3,6 +3,8 @@ from them alone, and the study extended from them in a fresh folder."""
 
 import json
 import shutil
+import subprocess
+import sys
 from collections import OrderedDict
 from pathlib import Path
 
@@ -12,6 +14,7 @@ import yaml
 
 from sb3_quadq import cli, plots
 from sb3_quadq.experiments import archive, compare, report
+from sb3_quadq.run_folder import RunFolder
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ["--algos", "quadq", "td3", "--envs", "RampMerge-v1", "--n-timesteps", "200", "--n-checkpoints", "3",
@@ -252,3 +255,76 @@ def test_a_refiled_run_is_no_longer_planned_under_its_old_entry(tmp_path):
     compare.write_run_file(moved.log_folder(tmp_path), {"run": str(moved), "status": "done", "filed_from": origin})
     assert report.refiled_runs(tmp_path) == {str(old), "quadq-fast-sighted/RampMerge-v1/seed0"}
     assert report.planned_runs(tmp_path) == [other]
+
+
+@pytest.mark.slow
+def test_plain_train_py_runs_are_filed_with_a_record_made_from_their_folders(tmp_path):
+    """``archive FOLDER... DEST --as ENTRY``: two runs of ``train.py -f FOLDER`` filed as quadq-tuned's. Their
+    ``run.json`` comes from what the folders recorded, compare reuses them as that entry's, the report reads them and
+    lists their commands; filing them again changes nothing, and every refusal names what is wrong."""
+    tuned = ROOT / "zoo_configs" / "quadq_tuned.yml"
+    folders = [tmp_path / f"seed{seed}" for seed in (0, 1)]
+    commands = [[sys.executable, str(ROOT / "train.py"), "--algo", "quadq", "--env", "RampMerge-v1", "-n", "300",
+                 "--n-checkpoints", "2", "--checkpoint-episodes", "3", "--conf-file", str(tuned), "-f", str(folder),
+                 "--seed", str(seed)] for seed, folder in enumerate(folders)]  # fmt: skip
+    processes = [subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+                 for command in commands]  # fmt: skip
+    for process in processes:
+        assert process.wait(timeout=600) == 0, process.stderr.read()[-3000:]
+    dest = tmp_path / "study"
+    archive.main([*map(str, folders), str(dest), "--as", "quadq-tuned", "--note", "ran by hand"])
+
+    settings = compare.Settings(300, 2, 3, {"quadq_tuned": str(tuned)}, [])
+    for seed, folder in enumerate(folders):
+        run = compare.Run("quadq-tuned", "RampMerge-v1", seed)
+        record, trained = compare.read_run_file(run, dest), RunFolder.find(folder)[0]
+        assert record["status"] == "done" and record["note"] == "ran by hand" and record["attempts"] == 1
+        assert record["command"] == (trained.path / "RampMerge-v1" / "command.txt").read_text().strip()
+        assert record["settings"] == {**settings.as_dict(), "conf_files": {"quadq_tuned": str(tuned)}}
+        assert record["wall_seconds"] == trained.timing["wall_seconds"] and record["started"] < record["finished"]
+        assert record["filed_from"] == {"train_py_folder": str(folder.resolve())}
+        assert dest / record["run_dir"] == run.run_dir(dest)
+        assert compare.is_finished(run, dest, settings)  # compare --conf-file quadq=... would not train it again
+        assert not any(name.endswith((".zip", ".pkl")) for name in files(run.log_folder(dest)))
+    history = [json.loads(line) for line in (dest / "invocations.jsonl").read_text().splitlines()]
+    assert sorted(line["command"] for line in history) == [compare.read_run_file(compare.Run(
+        "quadq-tuned", "RampMerge-v1", s), dest)["command"] for s in (0, 1)]  # fmt: skip
+    assert history[0]["time"] <= history[1]["time"] and {line["backend"] for line in history} == {"train.py"}
+    compare.main(["--report-only", "--out", str(dest)])
+    results = pd.read_csv(dest / "results.csv")
+    assert sorted(zip(results["seed"], results["checkpoint"], strict=True)) == [(0, 1), (0, 2), (1, 1), (1, 2)]
+    text = (dest / "report.md").read_text()
+    assert "| QuadQ-tuned | 2/2 |" in text and all(f"    {line['command']}" in text for line in history)
+    assert "ran by hand" in text
+
+    before = {path: path.read_bytes() for path in dest.rglob("*") if path.is_file()}
+    assert archive.file_train_runs(folders, dest, "quadq-tuned", "ran by hand") == [
+        compare.Run("quadq-tuned", "RampMerge-v1", s) for s in (0, 1)]  # fmt: skip
+    assert {path: path.read_bytes() for path in dest.rglob("*") if path.is_file()} == before  # the same runs: no change
+
+    with pytest.raises(SystemExit, match="already holds quadq-tuned/RampMerge-v1/seed0"):
+        archive.file_train_runs(folders[:1], dest, "quadq-tuned", "another note")
+    other = tmp_path / "other"
+    with pytest.raises(SystemExit, match=f"ran with the config {tuned}, quadq uses quadq"):
+        archive.file_train_runs(folders, other, "quadq", "why")
+    with pytest.raises(SystemExit, match="is a quadq run, sac is sac"):
+        archive.file_train_runs(folders, other, "sac", "why")
+    with pytest.raises(SystemExit, match=r"the same env and seed more than once: \['quadq-tuned/RampMerge-v1/seed0'\]"):
+        archive.file_train_runs([folders[0], folders[0]], other, "quadq-tuned", "why")
+    changed = tmp_path / "changed"
+    shutil.copytree(folders[0], changed)
+    config = RunFolder.find(changed)[0].path / "RampMerge-v1" / "config.yml"
+    config.write_text(config.read_text().replace("- gamma\n    - 0.99", "- gamma\n    - 0.95"))
+    with pytest.raises(SystemExit, match=f"{changed}.* not trained with quadq-tuned's hyperparameters .*gamma 0.95 -> 0.99"):
+        archive.file_train_runs([changed], other, "quadq-tuned", "why")
+    state = RunFolder.find(changed)[0].path / "checkpoints" / "state.json"
+    state.write_text(json.dumps({**json.loads(state.read_text()), "completed": 1}))
+    with pytest.raises(SystemExit, match=r"is not finished \(1 of its checkpoints\)"):
+        archive.file_train_runs([changed], other, "quadq-tuned", "why")
+    with pytest.raises(SystemExit, match=r"holds 0 train\.py runs"):
+        archive.file_train_runs([tmp_path / "empty"], other, "quadq-tuned", "why")
+    assert not other.exists()  # nothing filed by a refusal
+    with pytest.raises(SystemExit):  # a train.py folder beside a comparison's, or without --as
+        archive.main([str(folders[0]), str(dest), str(other), "--as", "quadq-tuned", "--note", "why"])
+    with pytest.raises(SystemExit):
+        archive.main([str(folders[0]), str(other)])

@@ -27,6 +27,13 @@ same hyperparameters. Each run must have been trained with exactly ENTRY's hyper
 configs (what rl_zoo3 recorded in its ``config.yml`` is compared, as ``compare`` does before reusing a run), else
 nothing is filed. Its ``run.json`` then names ENTRY and records where it came from (``filed_from``: the old run name
 and settings) and why (``note``, shown in the report); the command and ``train.log`` stay as they ran.
+
+``archive FOLDER [FOLDER ...] DEST --as ENTRY --note TEXT`` files plain ``train.py`` runs, each FOLDER being the
+``-f`` folder of one finished run (``python train.py ... -f FOLDER``), as runs of ENTRY: the same checks (the entry's
+algorithm, config and hyperparameters), and a ``run.json`` made from what the run folder recorded (the command in
+``command.txt``, the budget, the checkpoints and the config in ``args.yml`` and ``state.json``, train.py's clock),
+with the folder it came from. The command is added to DEST's history, so the report lists it. Such a run folder
+does not record the code's commit or the machine: say them in the note.
 """
 
 from __future__ import annotations
@@ -36,11 +43,12 @@ import csv
 import json
 import shutil
 from pathlib import Path
+from typing import Any
 
 from sb3_quadq.experiments import report
 from sb3_quadq.experiments.compare import Settings, changed_hyperparams, conf_files, still_running
 from sb3_quadq.experiments.matrix import ENTRIES, RUN_FILE, Run, read_run_file
-from sb3_quadq.run_folder import TRACES_FILE
+from sb3_quadq.run_folder import CHECKPOINT_DIR, PROGRESS_GLOB, STATE_FILE, TRACES_FILE, RunFolder
 
 HISTORY = "invocations.jsonl"
 # The models and what only resuming or enjoy needs, and the per-run figures (``python -m sb3_quadq.plots`` redraws them).
@@ -82,13 +90,16 @@ def _needs_copy(run: Run, src: Path, dest: Path) -> bool:
     return True
 
 
-def _copy_run(run: Run, src: Path, dest: Path, target: Path | None = None) -> None:
+def _copy_run(run: Run, src: Path, dest: Path, target: Path | None = None, source: Path | None = None) -> None:
+    """Copy ``run``'s ``-f`` folder of ``src`` (or the folder ``source``) to ``target`` (by default its place in
+    ``dest``) without the models."""
     target = run.log_folder(dest) if target is None else target
     target.parent.mkdir(parents=True, exist_ok=True)
     partial = target.with_name(f".{target.name}.partial")  # a copy cut short is never taken for the run
     if partial.exists():
         shutil.rmtree(partial)
-    shutil.copytree(run.log_folder(src), partial, ignore=shutil.ignore_patterns(*LEFT_OUT))  # copy2 keeps mtimes
+    source = run.log_folder(src) if source is None else source
+    shutil.copytree(source, partial, ignore=shutil.ignore_patterns(*LEFT_OUT))  # copy2 keeps mtimes
     for traces in partial.rglob(TRACES_FILE):
         keep_first_and_last(traces)
     if target.exists():
@@ -110,10 +121,10 @@ def keep_first_and_last(path: Path) -> None:
         csv.writer(f).writerows([rows[0], *(row for row, k in zip(rows[1:], checkpoints, strict=True) if k in keep)])
 
 
-def merge_history(src: Path, dest: Path) -> None:
-    """Add the invocations of ``src`` that ``dest`` lacks; the history stays in time order."""
+def merge_history(src: Path, dest: Path, extra: list[dict[str, Any]] = ()) -> None:
+    """Add the invocations of ``src`` (and ``extra``) that ``dest`` lacks; the history stays in time order."""
     held = report.read_invocations(dest)
-    merged = held + [invocation for invocation in report.read_invocations(src) if invocation not in held]
+    merged = held + [invocation for invocation in [*report.read_invocations(src), *extra] if invocation not in held]
     if len(merged) == len(held):
         return
     merged.sort(key=lambda invocation: invocation.get("time", 0.0))  # stable: equal times keep their order
@@ -192,25 +203,129 @@ def _rename_record(run: Run, new: Run, src: Path, dest: Path, note: str) -> None
     (new.log_folder(dest) / RUN_FILE).write_text(json.dumps(record, indent=2))
 
 
+def is_train_py_folder(folder: str | Path) -> bool:
+    """Whether ``folder`` is a plain ``train.py -f`` folder (run folders ``<algo>/<env>_<n>``), not a comparison's."""
+    folder = Path(folder)
+    return not (folder / "runs").is_dir() and bool(RunFolder.find(folder))
+
+
+def file_train_runs(folders: list[str | Path], dest: str | Path, entry: str, note: str) -> list[Run]:
+    """File plain ``train.py`` runs in ``dest`` as runs of ``entry``, each with a ``run.json`` made from its folder.
+
+    :param folders: ``train.py -f`` folders, each holding one finished run
+    :param dest: the archive or ``compare --out`` folder to file them in
+    :param entry: the compare entry (:data:`~sb3_quadq.experiments.matrix.ENTRIES`) whose hyperparameters they have
+    :param note: why they are filed there, and what their folders do not record (the code's commit, the machine)
+    :return: the runs as filed in ``dest`` (a run that ``dest`` holds already with the same record is left as it is)
+    """
+    dest = Path(dest)
+    if entry not in ENTRIES:
+        raise SystemExit(f"archive: error: --as {entry!r}: not a compare entry; allowed: {list(ENTRIES)}")
+    filed = [(Path(folder), *_train_py_record(Path(folder), entry, dest, note)) for folder in folders]  # all checked first
+    runs = [run for _, run, _, _ in filed]
+    if len(set(runs)) < len(runs):
+        raise SystemExit(f"archive: error: the folders hold the same env and seed more than once: "
+                         f"{sorted({str(run) for run in runs if runs.count(run) > 1})}")  # fmt: skip
+    for _, run, record, _ in filed:
+        held = read_run_file(run, dest)
+        if held and held != record:
+            raise SystemExit(f"archive: error: {dest} already holds {run}; delete {run.log_folder(dest)} to replace it")
+    for folder, run, record, invocation in filed:
+        if read_run_file(run, dest) == record:
+            continue
+        _copy_run(run, folder, dest, source=folder)
+        (run.log_folder(dest) / RUN_FILE).write_text(json.dumps(record, indent=2))
+        history = dest / HISTORY
+        merge_history(history, history, extra=[invocation])
+    return runs
+
+
+def monitor_start(run_dir: Path) -> float | None:
+    """When training began: the earliest ``t_start`` of SB3's monitor files (their header line; a resumed run has one
+    per attempt), ``None`` without one."""
+    starts = []
+    for path in run_dir.glob("*monitor.csv"):
+        with open(path) as f:
+            header = f.readline()
+        starts += [json.loads(header[1:])["t_start"]] if header.startswith("#") else []
+    return min(starts, default=None)
+
+
+def _train_py_record(folder: Path, entry: str, dest: Path, note: str) -> tuple[Run, dict[str, Any], dict[str, Any]]:
+    """The run of a ``train.py -f`` folder as ``entry``'s, its ``run.json`` record and its history line; an error
+    (naming the folder) when it is not one finished run with ``entry``'s algorithm, config and hyperparameters."""
+    found = RunFolder.find(folder)
+    if len(found) != 1:
+        raise SystemExit(f"archive: error: {folder} holds {len(found)} train.py runs (<algo>/<env>_<n>): give the -f "
+                         "folder of one run")  # fmt: skip
+    run_folder, state = found[0], found[0].state
+    if state is None or state["completed"] < state["n_checkpoints"]:
+        done = 0 if state is None else state["completed"]
+        raise SystemExit(f"archive: error: {run_folder.path} is not finished ({done} of its checkpoints): resume it "
+                         "with train.py --resume first")  # fmt: skip
+    args = run_folder.args
+    run = Run(entry, run_folder.env_id, int(args["seed"]))
+    if run_folder.algo != run.entry.algo:
+        raise SystemExit(f"archive: error: {run_folder.path} is a {run_folder.algo} run, {entry} is {run.entry.algo}")
+    trained = args.get("conf_file")
+    if not trained or Path(trained).stem != run.entry.config_name:
+        raise SystemExit(f"archive: error: {run_folder.path} ran with the config {trained}, {entry} uses "
+                         f"{run.entry.config_name}")  # fmt: skip
+    n_timesteps = args.get("n_timesteps")
+    hyperparams = [f"{key}:{value!r}" for key, value in (args.get("hyperparams") or {}).items()]
+    settings = Settings(n_timesteps if n_timesteps and n_timesteps > 0 else None, state["n_checkpoints"],
+                        state["n_eval_episodes"], {run.entry.config_name: str(trained)}, hyperparams)  # fmt: skip
+    here = Settings(**{**settings.as_dict(), "conf_files": conf_files(argparse.ArgumentParser(), [], [run.entry])})
+    changed = changed_hyperparams(run, dest, here, run_folder=run_folder)
+    if changed:
+        raise SystemExit(f"archive: error: {run_folder.path} was not trained with {entry}'s hyperparameters "
+                         f"({here.conf_files[run.entry.config_name]}): {'; '.join(changed)}")  # fmt: skip
+    command_file = run_folder.path / run_folder.env_id / "command.txt"
+    command = command_file.read_text().strip() if command_file.is_file() else ""
+    attempts = len(list(run_folder.path.glob(PROGRESS_GLOB)))
+    started = monitor_start(run_folder.path)
+    timing = run_folder.timing
+    record = {"run": str(run), "status": "done", "command": command, "settings": settings.as_dict(),
+              "attempts": attempts, "host": None, "commit": None, "hardware": None, "started": started,
+              "wall_seconds": timing.get("wall_seconds"),
+              "finished": (run_folder.path / CHECKPOINT_DIR / STATE_FILE).stat().st_mtime,
+              "run_dir": str(run.log_folder(Path()) / run_folder.path.relative_to(folder)),
+              "filed_from": {"train_py_folder": str(folder.resolve())}, "note": note}  # fmt: skip
+    invocation = {"command": command, "time": started or record["finished"], "settings": settings.as_dict(),
+                  "backend": "train.py", "runs": [str(run)]}  # fmt: skip
+    return run, record, invocation
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="python -m sb3_quadq.experiments.archive", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
-    parser.add_argument("src", help="a compare --out folder (or an archive)")
+    parser.add_argument("src", nargs="+", help="a compare --out folder (or an archive); with --as, or train.py -f folders")
     parser.add_argument("dest", help="the archive (or a compare --out folder to restore into)")
     parser.add_argument("--as", dest="entry", default=None, help=f"file the runs under this entry, among {list(ENTRIES)}")
     parser.add_argument("--entry", dest="only", default=None, help="with --as: only the runs of this entry of SRC")
     parser.add_argument("--note", default=None, help="with --as: why they are filed there (required with --as)")
     args = parser.parse_args(argv)
+    train_py = [is_train_py_folder(src) for src in args.src]
+    if any(train_py) and (args.entry is None or args.only is not None or not all(train_py)):
+        parser.error("train.py -f folders are filed with --as ENTRY --note TEXT (no --entry), and only with others of "
+                     f"their kind: {[src for src, plain in zip(args.src, train_py, strict=True) if plain]}")  # fmt: skip
+    if len(args.src) > 1 and not all(train_py):
+        parser.error("several SRC folders must all be train.py -f folders (with --as): a comparison folder is archived alone")
     if args.entry is not None:
         if not args.note:
             parser.error("--as needs --note: say in the runs' record why they are filed under another entry")
+        if all(train_py):
+            filed = file_train_runs(args.src, args.dest, args.entry, args.note)
+            print(f"[archive] {len(filed)} train.py runs filed in {args.dest}: {', '.join(map(str, filed))}")
+            return
+        args.src = args.src[0]
         filed = file_under(args.src, args.dest, args.entry, args.note, only=args.only)
         merge_history(Path(args.src) / HISTORY, Path(args.dest) / HISTORY)
         print(f"[archive] {len(filed)} finished runs filed in {args.dest}: {', '.join(map(str, filed))}")
         return
     if args.only is not None or args.note is not None:
         parser.error("--entry and --note go with --as")
-    copied, unfinished = archive(args.src, args.dest)
+    copied, unfinished = archive(args.src[0], args.dest)
     print(f"[archive] {len(copied)} finished runs copied to {args.dest}: {', '.join(map(str, copied)) or 'none new'}")
     if unfinished:
         print(f"[archive] not finished, left out: {', '.join(map(str, unfinished))}")

@@ -79,8 +79,9 @@ def read_invocations(path: Path) -> list[dict[str, Any]]:
 
 def planned_runs(out: Path) -> list[Run]:
     """The matrix of the last ``compare`` invocation on ``out`` (runs not started yet included), from its record; a run
-    filed under another entry since (``archive --as``) is planned no more."""
-    invocations = read_invocations(out / "invocations.jsonl")
+    filed under another entry since (``archive --as``) is planned no more. The lines of plain train.py runs filed
+    there (``archive FOLDER DEST --as``) plan nothing: they ran one run each."""
+    invocations = [inv for inv in read_invocations(out / "invocations.jsonl") if inv.get("backend") != "train.py"]
     runs = set(invocations[-1].get("runs", []) if invocations else []) - refiled_runs(out)
     return [run for run in map(Run.parse, sorted(runs)) if run.name in ENTRIES]
 
@@ -91,7 +92,7 @@ def refiled_runs(out: Path) -> set[str]:
     for run in discover_runs(out):
         origin = read_run_file(run, out).get("filed_from")
         while origin:
-            names.add(origin["run"])
+            names.update([origin["run"]] if "run" in origin else [])  # a train.py folder's run had no name
             origin = origin.get("filed_from")
     return names
 
