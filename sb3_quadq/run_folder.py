@@ -7,7 +7,8 @@ record of the command and the hyperparameters), ``*.monitor.csv`` (training epis
 :class:`sb3_quadq.evaluation.CheckpointEvalCallback` writes: ``checkpoints/state.json`` (written last at each
 checkpoint: what is complete), ``checkpoint_metrics.csv`` (one row per checkpoint × test episode),
 ``checkpoint_traces.csv`` (per-step traces), ``evaluations.npz``, ``timing.json`` and ``progress_from_<steps>.csv``
-(the training log, one file per attempt of a resumed run); ``checkpoints/checkpoint_KK_<steps>_steps.zip`` (the models),
+(the training log, one file per attempt of a resumed run) and ``provenance.json`` (each attempt's command, commit,
+machine and versions); ``checkpoints/checkpoint_KK_<steps>_steps.zip`` (the models),
 and, for the RL Zoo's loaders (``enjoy --load-checkpoint N / --load-last-checkpoint / --load-best``), each completed
 checkpoint again as ``rl_model_<steps>_steps.zip`` and the best one by mean test return as ``best_model.zip`` (hard links
 where the file system allows).
@@ -34,6 +35,7 @@ STATE_FILE = "state.json"
 CHECKPOINT_DIR = "checkpoints"
 REPLAY_BUFFER_FILE = "replay_buffer.pkl"
 PROGRESS_GLOB = "progress_from_*.csv"
+PROVENANCE_FILE = "provenance.json"  # one line per attempt: the commit, the machine, the versions (sb3_quadq.provenance)
 #: The RL Zoo's names (``rl_zoo3.utils.get_model_path``), in the run folder.
 BEST_MODEL_FILE = "best_model.zip"
 ZOO_CHECKPOINT_GLOB = "rl_model_*_steps.zip"
@@ -201,6 +203,13 @@ class RunFolder:
     def state(self) -> dict[str, Any] | None:
         """The checkpoint state (:func:`read_state`): ``None`` before the first completed checkpoint."""
         return read_state(self.path)
+
+    @property
+    def attempts(self) -> list[dict[str, Any]]:
+        """Each attempt's command, commit, machine and versions, in ``provenance.json``; empty for runs made before
+        train.py recorded them."""
+        path = self.path / PROVENANCE_FILE
+        return json.loads(path.read_text())["attempts"] if path.is_file() else []
 
     @property
     def timing(self) -> dict[str, float]:

@@ -46,7 +46,7 @@ from stable_baselines3.common.monitor import load_results
 from stable_baselines3.common.utils import set_random_seed
 
 import sb3_quadq  # noqa: F401  (registers the environments)
-from sb3_quadq import plots
+from sb3_quadq import plots, provenance
 from sb3_quadq.envs.metrics import METRIC_KEYS
 from sb3_quadq.evaluation import CheckpointEvalCallback, link_zoo_models
 from sb3_quadq.quadq import QuadQ
@@ -462,6 +462,8 @@ class QuadQExperimentManager(ExperimentManager):
         return model
 
     def learn(self, model) -> None:  # type: ignore[override]
+        if not self.optimize_hyperparameters:
+            provenance.record_attempt(self.save_path)  # each attempt's commit and machine, in the run folder
         start = time.perf_counter()
         if self.resume_state is None:
             super().learn(model)

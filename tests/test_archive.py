@@ -2,6 +2,8 @@
 from them alone, and the study extended from them in a fresh folder."""
 
 import json
+import os
+import shlex
 import shutil
 import subprocess
 import sys
@@ -14,6 +16,7 @@ import yaml
 
 from sb3_quadq import cli, plots
 from sb3_quadq.experiments import archive, compare, report
+from sb3_quadq.provenance import code_commit, hardware
 from sb3_quadq.run_folder import RunFolder
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -279,6 +282,10 @@ def test_plain_train_py_runs_are_filed_with_a_record_made_from_their_folders(tmp
         run = compare.Run("quadq-tuned", "RampMerge-v1", seed)
         record, trained = compare.read_run_file(run, dest), RunFolder.find(folder)[0]
         assert record["status"] == "done" and record["note"] == "ran by hand" and record["attempts"] == 1
+        (attempt,) = trained.attempts  # train.py's provenance.json, one line for its one attempt
+        assert attempt["commit"] == code_commit() and attempt["hardware"] == hardware() and attempt["versions"]["torch"]
+        assert [record[key] for key in ("commit", "hardware", "host")] == [attempt["commit"], hardware(), os.uname().nodename]
+        assert record["started"] == attempt["started"] and commands[seed] == shlex.split(attempt["command"])
         assert record["command"] == (trained.path / "RampMerge-v1" / "command.txt").read_text().strip()
         assert record["settings"] == {**settings.as_dict(), "conf_files": {"quadq_tuned": str(tuned)}}
         assert record["wall_seconds"] == trained.timing["wall_seconds"] and record["started"] < record["finished"]

@@ -20,7 +20,8 @@ from sb3_quadq.envs import METRIC_KEYS
 from sb3_quadq.envs.reference_policies import ReferencePolicy
 from sb3_quadq.evaluation import CheckpointEvalCallback, checkpoint_schedule, run_test_episodes
 from sb3_quadq.plots import plot_training, write_figures
-from sb3_quadq.run_folder import read_state
+from sb3_quadq.provenance import hardware
+from sb3_quadq.run_folder import RunFolder, read_state
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = ["--n-checkpoints", "2", "--checkpoint-episodes", "3", "--checkpoint-envs", "2"]
@@ -195,6 +196,9 @@ def test_train_py_resumes_a_killed_run(tmp_path):
     assert list(metrics["checkpoint"]) == [1, 1, 2, 2, 3, 3]
     assert list(tmp_path.joinpath("quadq").glob("RampMerge-v1_*")) == [folder], "resumed in the same folder"
     assert len(list(folder.glob("*.monitor.csv"))) == 2  # the archived part and the resumed part
+    first, resumed = RunFolder(folder).attempts  # provenance.json: one line per attempt, with its command
+    assert "--resume" not in first["command"] and resumed["command"].endswith(f"--resume {folder}")
+    assert first["started"] < resumed["started"] and first["hardware"] == resumed["hardware"] == hardware()
     # The RL Zoo's names: every checkpoint of both attempts, and the best of all three (enjoy --load-best).
     models = sorted((folder / "checkpoints").glob("checkpoint_*_steps.zip"))
     for steps, model in zip((500, 1000, 1500), models, strict=True):

@@ -23,7 +23,8 @@ from sb3_quadq import QuadQ
 from sb3_quadq.envs.ramp_merge import FAILURES as MERGE_FAILURES
 from sb3_quadq.envs.rewards import LANE_CHANGE_JOINT_WEIGHTS, RAMP_MERGE_JOINT_WEIGHTS
 from sb3_quadq.experiments import compare, processes, report
-from sb3_quadq.experiments.matrix import HARD_TARGET, code_commit
+from sb3_quadq.experiments.matrix import HARD_TARGET
+from sb3_quadq.provenance import code_commit
 from sb3_quadq.run_folder import read_state
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -32,8 +32,9 @@ and settings) and why (``note``, shown in the report); the command and ``train.l
 ``-f`` folder of one finished run (``python train.py ... -f FOLDER``), as runs of ENTRY: the same checks (the entry's
 algorithm, config and hyperparameters), and a ``run.json`` made from what the run folder recorded (the command in
 ``command.txt``, the budget, the checkpoints and the config in ``args.yml`` and ``state.json``, train.py's clock),
-with the folder it came from. The command is added to DEST's history, so the report lists it. Such a run folder
-does not record the code's commit or the machine: say them in the note.
+with the folder it came from. The commit, the machine and the number of attempts come from the folder's
+``provenance.json`` (:mod:`sb3_quadq.provenance`); a run made before train.py wrote it records neither commit nor
+machine: say them in the note. The command is added to DEST's history, so the report lists it.
 """
 
 from __future__ import annotations
@@ -215,7 +216,7 @@ def file_train_runs(folders: list[str | Path], dest: str | Path, entry: str, not
     :param folders: ``train.py -f`` folders, each holding one finished run
     :param dest: the archive or ``compare --out`` folder to file them in
     :param entry: the compare entry (:data:`~sb3_quadq.experiments.matrix.ENTRIES`) whose hyperparameters they have
-    :param note: why they are filed there, and what their folders do not record (the code's commit, the machine)
+    :param note: why they are filed there (and, for runs older than ``provenance.json``, their commit and machine)
     :return: the runs as filed in ``dest`` (a run that ``dest`` holds already with the same record is left as it is)
     """
     dest = Path(dest)
@@ -282,11 +283,14 @@ def _train_py_record(folder: Path, entry: str, dest: Path, note: str) -> tuple[R
                          f"({here.conf_files[run.entry.config_name]}): {'; '.join(changed)}")  # fmt: skip
     command_file = run_folder.path / run_folder.env_id / "command.txt"
     command = command_file.read_text().strip() if command_file.is_file() else ""
-    attempts = len(list(run_folder.path.glob(PROGRESS_GLOB)))
-    started = monitor_start(run_folder.path)
+    recorded = run_folder.attempts  # train.py's provenance.json (runs made before it: the training logs)
+    last = recorded[-1] if recorded else {}
+    attempts = len(recorded) or len(list(run_folder.path.glob(PROGRESS_GLOB)))
+    started = recorded[0]["started"] if recorded else monitor_start(run_folder.path)
     timing = run_folder.timing
     record = {"run": str(run), "status": "done", "command": command, "settings": settings.as_dict(),
-              "attempts": attempts, "host": None, "commit": None, "hardware": None, "started": started,
+              "attempts": attempts, "host": last.get("host"), "commit": last.get("commit"),
+              "hardware": last.get("hardware"), "started": started,
               "wall_seconds": timing.get("wall_seconds"),
               "finished": (run_folder.path / CHECKPOINT_DIR / STATE_FILE).stat().st_mtime,
               "run_dir": str(run.log_folder(Path()) / run_folder.path.relative_to(folder)),

@@ -65,7 +65,8 @@ import yaml
 from rl_zoo3.utils import ALGOS, StoreDict
 
 from sb3_quadq.experiments import processes, report
-from sb3_quadq.experiments.matrix import ENTRIES, RUN_FILE, Entry, Run, code_commit, read_run_file, repository_config_path
+from sb3_quadq.experiments.matrix import ENTRIES, RUN_FILE, Entry, Run, read_run_file, repository_config_path
+from sb3_quadq.provenance import code_commit, hardware
 from sb3_quadq.run_folder import RunFolder
 from sb3_quadq.zoo import config_dir, default_config_file, register
 
@@ -212,7 +213,7 @@ def execute(run: Run, out: Path, settings: Settings) -> dict[str, Any]:
     args = train_args(run, out, settings, resume)
     record = {"run": str(run), "status": "running", "command": shlex.join(processes.training_command(args)),
               "settings": settings.as_dict(), "attempts": previous.get("attempts", 0) + 1, "host": os.uname().nodename,
-              "commit": code_commit(), "hardware": report.hardware(), "started": time.time()}  # fmt: skip
+              "commit": code_commit(), "hardware": hardware(), "started": time.time()}  # fmt: skip
     write_run_file(folder, record)
     start = time.monotonic()
     started: list = []

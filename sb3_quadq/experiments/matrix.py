@@ -7,8 +7,6 @@ Shared by :mod:`~sb3_quadq.experiments.compare` (which runs the matrix) and :mod
 from __future__ import annotations
 
 import json
-import shutil
-import subprocess
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -263,22 +261,3 @@ def read_run_file(run: Run, out: Path) -> dict[str, Any]:
     except json.JSONDecodeError as error:
         raise ValueError(f"{path} is not readable ({error}): delete it to run {run} again, or restore it") from error
 
-
-#: What a commit of this checkout means as code: a change elsewhere (a report written into docs/results, a note) does
-#: not make the recorded commit "with uncommitted changes".
-CODE_PATHS = ("sb3_quadq", "zoo_configs", "train.py", "setup.cfg")
-
-
-def code_commit(root: Path | None = None) -> str | None:
-    """The git commit of this sb3-quadq checkout (marked when its code, :data:`CODE_PATHS`, has uncommitted changes);
-    ``None`` outside git.
-
-    :param root: the checkout; by default the one this module is in
-    """
-    root = Path(__file__).resolve().parents[2] if root is None else root  # sb3_quadq/experiments/matrix.py -> the checkout
-    if not (root / ".git").exists() or shutil.which("git") is None:
-        return None
-    commit = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True).stdout.strip()
-    dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no", "--", *CODE_PATHS],
-                           capture_output=True, text=True).stdout.strip()  # fmt: skip
-    return (commit + (" (with uncommitted changes)" if dirty else "")) or None

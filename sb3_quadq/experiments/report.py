@@ -21,10 +21,7 @@ The comparison report of :mod:`~sb3_quadq.experiments.compare`: ``report.html``,
 from __future__ import annotations
 
 import html
-import importlib.metadata
 import json
-import os
-import platform
 import time
 import warnings
 from pathlib import Path
@@ -41,14 +38,13 @@ import pandas as pd
 from sb3_quadq import plots
 from sb3_quadq.envs import ENV_IDS, default_reward_weights
 from sb3_quadq.envs.lane_change import COMMAND_SIDES
-from sb3_quadq.experiments.matrix import ENTRIES, RUN_FILE, Run, code_commit, read_run_file, repository_config_path
+from sb3_quadq.experiments.matrix import ENTRIES, RUN_FILE, Run, read_run_file, repository_config_path
 from sb3_quadq.experiments.results import ending_shares, markdown
+from sb3_quadq.provenance import code_commit, hardware, versions
 from sb3_quadq.run_folder import SUMMARY_COLUMNS, RunFolder, checkpoint_summary
 
 REPS = 2000  # bootstrap resamples
 SUCCESS_THRESHOLD = 0.9  # "env steps to first reach 90 % success"
-PACKAGES = ("sb3-quadq", "stable-baselines3", "sb3-contrib", "rl-zoo3", "torch", "gymnasium", "highway-env", "numpy",
-            "pandas", "rliable", "matplotlib", "optuna", "ray")  # fmt: skip
 # results.csv columns: the means of :data:`SUMMARY_COLUMNS`, then the success over the episodes with the decision
 # module's command (lane change: the others are lane keeping, a success for the zero action) and their number.
 COMMANDED_COLUMNS = ("success_rate_commanded", "commanded_episodes")
@@ -584,38 +580,13 @@ def _save(fig: plt.Figure, path: Path) -> Path:
 
 
 def provenance(out: Path) -> dict[str, Any]:
-    versions = {}
-    for package in PACKAGES:
-        try:
-            versions[package] = importlib.metadata.version(package)
-        except importlib.metadata.PackageNotFoundError:
-            continue
-    invocations = read_invocations(out / "invocations.jsonl")
     return {
-        "versions": {"python": platform.python_version(), **versions},
+        "versions": versions(),
         "git_commit": code_commit(),
         "hardware": hardware(),
-        "invocations": invocations,
+        "invocations": read_invocations(out / "invocations.jsonl"),
         "written": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
     }
-
-
-def hardware() -> str:
-    cpu = platform.processor() or platform.machine()
-    cpuinfo = Path("/proc/cpuinfo")
-    if cpuinfo.is_file():
-        lines = cpuinfo.read_text().splitlines()
-        models = [line.split(":", 1)[1].strip() for line in lines if line.startswith("model name")]
-        cpu = models[0] if models else cpu
-        flags = next((line.split(":", 1)[1].split() for line in lines if line.startswith("flags")), [])
-        cpu += " with AVX-512" if "avx512f" in flags else " without AVX-512"  # seeded runs match only alike
-    memory = ""
-    meminfo = Path("/proc/meminfo")
-    if meminfo.is_file():
-        total_kb = int(meminfo.read_text().split()[1])
-        memory = f", {total_kb / 2**20:.0f} GiB RAM"
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
-    return f"{platform.system()} {platform.release()}, {cpu}, {cores} cores available{memory}; no GPU used (CPU runs)"
 
 
 # -- the report ------------------------------------------------------------------------------------------------------
