@@ -30,11 +30,12 @@ and settings) and why (``note``, shown in the report); the command and ``train.l
 
 ``archive FOLDER [FOLDER ...] DEST --as ENTRY --note TEXT`` files plain ``train.py`` runs, each FOLDER being the
 ``-f`` folder of one finished run (``python train.py ... -f FOLDER``), as runs of ENTRY: the same checks (the entry's
-algorithm, config and hyperparameters), and a ``run.json`` made from what the run folder recorded (the command in
-``command.txt``, the budget, the checkpoints and the config in ``args.yml`` and ``state.json``, train.py's clock),
-with the folder it came from. The commit, the machine and the number of attempts come from the folder's
-``provenance.json`` (:mod:`sb3_quadq.provenance`); a run made before train.py wrote it records neither commit nor
-machine: say them in the note. The command is added to DEST's history, so the report lists it.
+algorithm, config and hyperparameters), and a ``run.json`` made from what the run folder recorded: the budget, the
+checkpoints and the config in ``args.yml`` and ``state.json``, train.py's clock, the folder it came from, and from
+its ``provenance.json`` (:mod:`sb3_quadq.provenance`) the first attempt's command, the commit, the machine and the
+number of attempts. A run made before train.py wrote that file has the RL Zoo's ``command.txt`` (the last
+attempt's command) and records neither commit nor machine: say them in the note. The command is added to DEST's
+history, so the report lists it.
 """
 
 from __future__ import annotations
@@ -281,10 +282,11 @@ def _train_py_record(folder: Path, entry: str, dest: Path, note: str) -> tuple[R
     if changed:
         raise SystemExit(f"archive: error: {run_folder.path} was not trained with {entry}'s hyperparameters "
                          f"({here.conf_files[run.entry.config_name]}): {'; '.join(changed)}")  # fmt: skip
-    command_file = run_folder.path / run_folder.env_id / "command.txt"
-    command = command_file.read_text().strip() if command_file.is_file() else ""
     recorded = run_folder.attempts  # train.py's provenance.json (runs made before it: the training logs)
     last = recorded[-1] if recorded else {}
+    # The first attempt's command (the RL Zoo's command.txt holds the last one's, with its --resume).
+    command_file = run_folder.path / run_folder.env_id / "command.txt"
+    command = recorded[0]["command"] if recorded else command_file.read_text().strip() if command_file.is_file() else ""
     attempts = len(recorded) or len(list(run_folder.path.glob(PROGRESS_GLOB)))
     started = recorded[0]["started"] if recorded else monitor_start(run_folder.path)
     timing = run_folder.timing
