@@ -340,7 +340,7 @@ def test_plain_train_py_runs_are_filed_with_a_record_made_from_their_folders(tmp
 def test_train_py_lines_of_the_history_plan_no_runs(tmp_path):
     """A train.py run filed after a compare invocation leaves that invocation's matrix as the report's plan."""
     planned = ["quadq/RampMerge-v1/seed0", "td3/RampMerge-v1/seed0"]
-    lines = [{"command": "compare", "time": 1.0, "runs": planned},
-             {"command": "train.py", "time": 2.0, "backend": "train.py", "runs": ["quadq-tuned/RampMerge-v1/seed0"]}]  # fmt: skip
+    filed = {"command": "train.py", "time": 2.0, "backend": "train.py", "runs": ["quadq-tuned/RampMerge-v1/seed0"]}
+    lines = [{"command": "compare", "time": 1.0, "runs": planned}, filed]
     (tmp_path / "invocations.jsonl").write_text("".join(json.dumps(line) + "\n" for line in lines))
     assert report.planned_runs(tmp_path) == [compare.Run.parse(name) for name in planned]
