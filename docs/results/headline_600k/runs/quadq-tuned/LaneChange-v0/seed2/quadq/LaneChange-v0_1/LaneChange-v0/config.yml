@@ -1,0 +1,23 @@
+!!python/object/apply:collections.OrderedDict
+- - - batch_size
+    - 64
+  - - buffer_size
+    - 100000
+  - - exploration_noise_std
+    - 0.1
+  - - gamma
+    - 0.99
+  - - learning_rate
+    - lin_5e-4
+  - - learning_starts
+    - 100
+  - - n_timesteps
+    - 160000
+  - - policy
+    - QuadQPolicy
+  - - pretrain_steps
+    - 1000
+  - - target_update_interval
+    - 1000
+  - - tau
+    - 1.0
