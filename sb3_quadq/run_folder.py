@@ -167,6 +167,13 @@ class RunFolder:
             return dict(yaml.load(path.read_text(), Loader=yaml.UnsafeLoader) or {})
         return {}
 
+    @property
+    def zoo_command(self) -> str:
+        """The command line the RL Zoo recorded in ``<env>/command.txt``, the last attempt's (empty when there is none)."""
+        for path in sorted(self.path.glob("*/command.txt")):
+            return path.read_text().strip()
+        return ""
+
     def hyperparams(self, env_id: str) -> dict[str, Any]:
         """The hyperparameters the RL Zoo recorded in ``<env_id>/config.yml`` (empty when there is none)."""
         path = self.path / env_id / "config.yml"
@@ -210,6 +217,29 @@ class RunFolder:
         train.py recorded them."""
         path = self.path / PROVENANCE_FILE
         return json.loads(path.read_text())["attempts"] if path.is_file() else []
+
+    @property
+    def n_attempts(self) -> int:
+        """How many times train.py started this run: ``provenance.json``'s lines, else (older runs) the training logs,
+        one per attempt."""
+        return len(self.attempts) or len(list(self.path.glob(PROGRESS_GLOB)))
+
+    @property
+    def monitor_start(self) -> float | None:
+        """When training began: the earliest ``t_start`` of SB3's monitor files (their header line; a resumed run has
+        one per attempt), ``None`` without one."""
+        starts = []
+        for path in self.path.glob("*monitor.csv"):
+            with open(path) as f:
+                header = f.readline()
+            starts += [json.loads(header[1:])["t_start"]] if header.startswith("#") else []
+        return min(starts, default=None)
+
+    @property
+    def state_time(self) -> float | None:
+        """When the last checkpoint was completed: the time ``checkpoints/state.json`` was written (``None`` before)."""
+        path = self.path / CHECKPOINT_DIR / STATE_FILE
+        return path.stat().st_mtime if path.is_file() else None
 
     @property
     def timing(self) -> dict[str, float]:

@@ -81,3 +81,22 @@ def test_hyperparams_compared_as_the_zoo_passes_them(tmp_path):
     changed = run.changed_hyperparams("RampMerge-v1", {**same, "mirror_augmentation": True}, defaults)
     assert changed == ["mirror_augmentation '(not set)' -> True"]
     assert run.changed_hyperparams("RampMerge-v1", same, {"batch_size": 64}) == []  # recorded keys stay as recorded
+
+
+def test_the_records_of_a_run_made_before_provenance_json(tmp_path):
+    """Without ``provenance.json``: the attempts are counted from the training logs, training began at the earliest
+    monitor ``t_start``, the command is the zoo's ``command.txt``; with it, its lines count."""
+    run = RunFolder(tmp_path / "quadq" / "RampMerge-v1_1")
+    (run.path / "RampMerge-v1").mkdir(parents=True)
+    assert run.attempts == [] and run.n_attempts == 0 and run.monitor_start is None and run.zoo_command == ""
+    assert run.state_time is None
+    for name, start in (("0.from_0_until_500.monitor.csv", 100.0), ("0.monitor.csv", 250.0)):
+        (run.path / name).write_text(f'#{{"t_start": {start}, "env_id": "RampMerge-v1"}}\nr,l,t\n-1.0,10,1.0\n')
+    for steps in (0, 500):
+        (run.path / f"progress_from_{steps}.csv").write_text("time/total_timesteps\n10\n")
+    (run.path / "RampMerge-v1" / "command.txt").write_text("python train.py --resume X\n")
+    write_state(run, 3)
+    assert run.monitor_start == 100.0 and run.n_attempts == 2 and run.zoo_command == "python train.py --resume X"
+    assert run.state_time == (run.path / "checkpoints" / "state.json").stat().st_mtime
+    (run.path / "provenance.json").write_text(json.dumps({"attempts": [{"command": "python train.py"}]}))
+    assert run.n_attempts == 1 and run.attempts == [{"command": "python train.py"}]

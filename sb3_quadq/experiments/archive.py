@@ -50,7 +50,7 @@ from typing import Any
 from sb3_quadq.experiments import report
 from sb3_quadq.experiments.compare import Settings, changed_hyperparams, conf_files, still_running
 from sb3_quadq.experiments.matrix import ENTRIES, RUN_FILE, Run, read_run_file
-from sb3_quadq.run_folder import CHECKPOINT_DIR, PROGRESS_GLOB, STATE_FILE, TRACES_FILE, RunFolder
+from sb3_quadq.run_folder import TRACES_FILE, RunFolder
 
 HISTORY = "invocations.jsonl"
 # The models and what only resuming or enjoy needs, and the per-run figures (``python -m sb3_quadq.plots`` redraws them).
@@ -123,10 +123,15 @@ def keep_first_and_last(path: Path) -> None:
         csv.writer(f).writerows([rows[0], *(row for row, k in zip(rows[1:], checkpoints, strict=True) if k in keep)])
 
 
-def merge_history(src: Path, dest: Path, extra: list[dict[str, Any]] = ()) -> None:
-    """Add the invocations of ``src`` (and ``extra``) that ``dest`` lacks; the history stays in time order."""
+def merge_history(src: Path, dest: Path) -> None:
+    """Add the invocations of ``src`` that ``dest`` lacks; the history stays in time order."""
+    add_to_history(dest, report.read_invocations(src))
+
+
+def add_to_history(dest: Path, invocations: list[dict[str, Any]]) -> None:
+    """Add those of ``invocations`` that the history ``dest`` lacks; it stays in time order."""
     held = report.read_invocations(dest)
-    merged = held + [invocation for invocation in [*report.read_invocations(src), *extra] if invocation not in held]
+    merged = held + [invocation for invocation in invocations if invocation not in held]
     if len(merged) == len(held):
         return
     merged.sort(key=lambda invocation: invocation.get("time", 0.0))  # stable: equal times keep their order
@@ -147,8 +152,7 @@ def file_under(src: str | Path, dest: str | Path, entry: str, note: str, only: s
     :return: the runs as filed in ``dest``
     """
     src, dest = Path(src), Path(dest)
-    if entry not in ENTRIES:
-        raise SystemExit(f"archive: error: --as {entry!r}: not a compare entry; allowed: {list(ENTRIES)}")
+    check_entry(entry)
     runs = [run for run in report.discover_runs(src) if only is None or run.name == only]
     runs = [run for run in runs if read_run_file(run, src).get("status") == "done"]
     if not runs:
@@ -165,6 +169,26 @@ def file_under(src: str | Path, dest: str | Path, entry: str, note: str, only: s
     return list(filed.values())
 
 
+def check_entry(entry: str) -> None:
+    """:raises SystemExit: when ``entry`` is not a compare entry (``--as``)."""
+    if entry not in ENTRIES:
+        raise SystemExit(f"archive: error: --as {entry!r}: not a compare entry; allowed: {list(ENTRIES)}")
+
+
+def check_hyperparams(subject: object, new: Run, settings: Settings, out: Path, run_folder: RunFolder | None) -> None:
+    """Refuse (naming ``subject``) a run whose recorded hyperparameters are not what ``new``'s entry gives with
+    ``settings`` under this checkout's config.
+
+    :param out: the folder ``run_folder`` is looked up in when it is ``None``
+    :raises SystemExit: naming the differences
+    """
+    settings = Settings(**{**settings.as_dict(), "conf_files": conf_files(argparse.ArgumentParser(), [], [new.entry])})
+    changed = changed_hyperparams(new, out, settings, run_folder=run_folder)
+    if changed:
+        raise SystemExit(f"archive: error: {subject} was not trained with {new.name}'s hyperparameters "
+                         f"({settings.conf_files[new.entry.config_name]}): {'; '.join(changed)}")  # fmt: skip
+
+
 def _check_filing(run: Run, new: Run, src: Path, dest: Path) -> None:
     record = read_run_file(run, src)
     if not isinstance(record.get("settings"), dict):
@@ -176,12 +200,7 @@ def _check_filing(run: Run, new: Run, src: Path, dest: Path) -> None:
                          f"{new.entry.config_name}")  # fmt: skip
     if read_run_file(new, dest):
         raise SystemExit(f"archive: error: {dest} already holds {new}; delete {new.log_folder(dest)} to replace it")
-    settings = Settings(**{**record["settings"], "hyperparams": []})
-    settings.conf_files = conf_files(argparse.ArgumentParser(), [], [new.entry])  # this checkout's config
-    changed = changed_hyperparams(new, src, settings, run_folder=run.run_folder(src))
-    if changed:
-        raise SystemExit(f"archive: error: {run} was not trained with {new.name}'s hyperparameters "
-                         f"({settings.conf_files[new.entry.config_name]}): {'; '.join(changed)}")  # fmt: skip
+    check_hyperparams(run, new, Settings(**{**record["settings"], "hyperparams": []}), src, run.run_folder(src))
 
 
 def _trained_conf_file(run: Run, settings: dict) -> str | None:
@@ -221,39 +240,25 @@ def file_train_runs(folders: list[str | Path], dest: str | Path, entry: str, not
     :return: the runs as filed in ``dest`` (a run that ``dest`` holds already with the same record is left as it is)
     """
     dest = Path(dest)
-    if entry not in ENTRIES:
-        raise SystemExit(f"archive: error: --as {entry!r}: not a compare entry; allowed: {list(ENTRIES)}")
-    filed = [(Path(folder), *_train_py_record(Path(folder), entry, dest, note)) for folder in folders]  # all checked first
+    check_entry(entry)
+    filed = [(Path(folder), *_train_py_record(Path(folder), entry, note)) for folder in folders]  # all checked first
     runs = [run for _, run, _, _ in filed]
     if len(set(runs)) < len(runs):
         raise SystemExit(f"archive: error: the folders hold the same env and seed more than once: "
                          f"{sorted({str(run) for run in runs if runs.count(run) > 1})}")  # fmt: skip
-    for _, run, record, _ in filed:
-        held = read_run_file(run, dest)
-        if held and held != record:
+    held = [read_run_file(run, dest) for run in runs]
+    for (_, run, record, _), before in zip(filed, held, strict=True):
+        if before and before != record:
             raise SystemExit(f"archive: error: {dest} already holds {run}; delete {run.log_folder(dest)} to replace it")
-    for folder, run, record, invocation in filed:
-        if read_run_file(run, dest) == record:
-            continue
+    new = [item for item, before in zip(filed, held, strict=True) if before != item[2]]  # the same record: filed already
+    for folder, run, record, _ in new:
         _copy_run(run, folder, dest, source=folder)
         (run.log_folder(dest) / RUN_FILE).write_text(json.dumps(record, indent=2))
-        history = dest / HISTORY
-        merge_history(history, history, extra=[invocation])
+    add_to_history(dest / HISTORY, [invocation for *_, invocation in new])
     return runs
 
 
-def monitor_start(run_dir: Path) -> float | None:
-    """When training began: the earliest ``t_start`` of SB3's monitor files (their header line; a resumed run has one
-    per attempt), ``None`` without one."""
-    starts = []
-    for path in run_dir.glob("*monitor.csv"):
-        with open(path) as f:
-            header = f.readline()
-        starts += [json.loads(header[1:])["t_start"]] if header.startswith("#") else []
-    return min(starts, default=None)
-
-
-def _train_py_record(folder: Path, entry: str, dest: Path, note: str) -> tuple[Run, dict[str, Any], dict[str, Any]]:
+def _train_py_record(folder: Path, entry: str, note: str) -> tuple[Run, dict[str, Any], dict[str, Any]]:
     """The run of a ``train.py -f`` folder as ``entry``'s, its ``run.json`` record and its history line; an error
     (naming the folder) when it is not one finished run with ``entry``'s algorithm, config and hyperparameters."""
     found = RunFolder.find(folder)
@@ -277,24 +282,16 @@ def _train_py_record(folder: Path, entry: str, dest: Path, note: str) -> tuple[R
     hyperparams = [f"{key}:{value!r}" for key, value in (args.get("hyperparams") or {}).items()]
     settings = Settings(n_timesteps if n_timesteps and n_timesteps > 0 else None, state["n_checkpoints"],
                         state["n_eval_episodes"], {run.entry.config_name: str(trained)}, hyperparams)  # fmt: skip
-    here = Settings(**{**settings.as_dict(), "conf_files": conf_files(argparse.ArgumentParser(), [], [run.entry])})
-    changed = changed_hyperparams(run, dest, here, run_folder=run_folder)
-    if changed:
-        raise SystemExit(f"archive: error: {run_folder.path} was not trained with {entry}'s hyperparameters "
-                         f"({here.conf_files[run.entry.config_name]}): {'; '.join(changed)}")  # fmt: skip
-    recorded = run_folder.attempts  # train.py's provenance.json (runs made before it: the training logs)
+    check_hyperparams(run_folder.path, run, settings, folder, run_folder)
+    recorded = run_folder.attempts  # train.py's provenance.json; runs made before it have the zoo's records only
     last = recorded[-1] if recorded else {}
     # The first attempt's command (the RL Zoo's command.txt holds the last one's, with its --resume).
-    command_file = run_folder.path / run_folder.env_id / "command.txt"
-    command = recorded[0]["command"] if recorded else command_file.read_text().strip() if command_file.is_file() else ""
-    attempts = len(recorded) or len(list(run_folder.path.glob(PROGRESS_GLOB)))
-    started = recorded[0]["started"] if recorded else monitor_start(run_folder.path)
-    timing = run_folder.timing
+    command = recorded[0]["command"] if recorded else run_folder.zoo_command
+    started = recorded[0]["started"] if recorded else run_folder.monitor_start
     record = {"run": str(run), "status": "done", "command": command, "settings": settings.as_dict(),
-              "attempts": attempts, "host": last.get("host"), "commit": last.get("commit"),
+              "attempts": run_folder.n_attempts, "host": last.get("host"), "commit": last.get("commit"),
               "hardware": last.get("hardware"), "started": started,
-              "wall_seconds": timing.get("wall_seconds"),
-              "finished": (run_folder.path / CHECKPOINT_DIR / STATE_FILE).stat().st_mtime,
+              "wall_seconds": run_folder.timing.get("wall_seconds"), "finished": run_folder.state_time,
               "run_dir": str(run.log_folder(Path()) / run_folder.path.relative_to(folder)),
               "filed_from": {"train_py_folder": str(folder.resolve())}, "note": note}  # fmt: skip
     invocation = {"command": command, "time": started or record["finished"], "settings": settings.as_dict(),
@@ -312,30 +309,32 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--note", default=None, help="with --as: why they are filed there (required with --as)")
     args = parser.parse_args(argv)
     train_py = [is_train_py_folder(src) for src in args.src]
-    if any(train_py) and (args.entry is None or args.only is not None or not all(train_py)):
-        parser.error("train.py -f folders are filed with --as ENTRY --note TEXT (no --entry), and only with others of "
-                     f"their kind: {[src for src, plain in zip(args.src, train_py, strict=True) if plain]}")  # fmt: skip
-    if len(args.src) > 1 and not all(train_py):
+    if any(train_py):
+        if args.entry is None or args.only is not None or not all(train_py):
+            plain = [src for src, is_plain in zip(args.src, train_py, strict=True) if is_plain]
+            parser.error("train.py -f folders are filed with --as ENTRY --note TEXT (no --entry), and only with others "
+                         f"of their kind: {plain}")  # fmt: skip
+        if not args.note:
+            parser.error("--as needs --note: say in the runs' record why they are filed under another entry")
+        filed = file_train_runs(args.src, args.dest, args.entry, args.note)
+        print(f"[archive] {len(filed)} train.py runs filed in {args.dest}: {', '.join(map(str, filed))}")
+        return
+    if len(args.src) > 1:
         parser.error("several SRC folders must all be train.py -f folders (with --as): a comparison folder is archived alone")
+    src = args.src[0]
     if args.entry is not None:
         if not args.note:
             parser.error("--as needs --note: say in the runs' record why they are filed under another entry")
-        if all(train_py):
-            filed = file_train_runs(args.src, args.dest, args.entry, args.note)
-            print(f"[archive] {len(filed)} train.py runs filed in {args.dest}: {', '.join(map(str, filed))}")
-            return
-        args.src = args.src[0]
-        filed = file_under(args.src, args.dest, args.entry, args.note, only=args.only)
-        merge_history(Path(args.src) / HISTORY, Path(args.dest) / HISTORY)
+        filed = file_under(src, args.dest, args.entry, args.note, only=args.only)
+        merge_history(Path(src) / HISTORY, Path(args.dest) / HISTORY)
         print(f"[archive] {len(filed)} finished runs filed in {args.dest}: {', '.join(map(str, filed))}")
         return
     if args.only is not None or args.note is not None:
         parser.error("--entry and --note go with --as")
-    copied, unfinished = archive(args.src[0], args.dest)
+    copied, unfinished = archive(src, args.dest)
     print(f"[archive] {len(copied)} finished runs copied to {args.dest}: {', '.join(map(str, copied)) or 'none new'}")
     if unfinished:
         print(f"[archive] not finished, left out: {', '.join(map(str, unfinished))}")
-
 
 if __name__ == "__main__":
     main()
