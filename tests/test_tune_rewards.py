@@ -423,3 +423,19 @@ def test_a_trial_whose_worker_died_after_its_training_is_recorded(tmp_path, conf
     assert trials[1].values == pytest.approx([metrics[key] for key in tune_rewards.OBJECTIVE_KEYS])
     tune_rewards.main(tiny_args(conf_file, out, storage, "died", 0))  # recorded once
     assert len(optuna.load_study(study_name="died", storage=storage).trials) == 2
+
+
+def test_a_trial_with_the_weights_of_a_completed_one_takes_its_result(tmp_path, conf_file):
+    out, storage = tmp_path / "out", sqlite(tmp_path)
+    tune_rewards.main(tiny_args(conf_file, out, storage, "repeat", 1))  # trial 0: the paper's weights, trained
+    study = optuna.load_study(study_name="repeat", storage=storage)
+    study.enqueue_trial(dict(RAMP_MERGE_WEIGHTS))  # as NSGA-II's child that neither crossover nor mutation changed
+    tune_rewards.main(tiny_args(conf_file, out, storage, "repeat", 1))
+    first, second = optuna.load_study(study_name="repeat", storage=storage).trials
+    assert second.state == TrialState.COMPLETE and second.params == first.params
+    assert second.values == first.values and second.user_attrs["repeat_of_trial"] == 0
+    assert second.user_attrs["trial_dir"] == first.user_attrs["trial_dir"]
+    assert second.constraints == first.constraints
+    assert not (out / "trials" / "1").exists()  # not trained again
+    table = pd.read_csv(out / "trials.csv")
+    assert table.loc[table["number"] == 1, "repeat_of_trial"].item() == 0

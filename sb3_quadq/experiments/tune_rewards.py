@@ -55,7 +55,7 @@ import optuna
 import pandas as pd
 import yaml
 from gymnasium.envs.registration import load_env_creator
-from optuna.trial import TrialState
+from optuna.trial import FrozenTrial, TrialState
 
 from sb3_quadq.envs import ENV_IDS, default_reward_weights
 from sb3_quadq.experiments import processes
@@ -271,6 +271,14 @@ def last_error_line(log_path: Path) -> str:
     return lines[-1] if lines else "(empty log)"
 
 
+def completed_with_weights(trial: optuna.Trial) -> FrozenTrial | None:
+    """The first completed trial of the study whose weights are exactly ``trial``'s, if any."""
+    for other in trial.study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)):
+        if other.params == trial.params:
+            return other
+    return None
+
+
 class TrialRunner:
     """Runs trials: samples the weights, trains in a subprocess, reads the checkpoints, returns the objectives.
 
@@ -300,6 +308,9 @@ class TrialRunner:
     def __call__(self, trial: optuna.Trial) -> float | tuple[float, ...]:
         self.numbers.append(trial.number)
         weights = self.sample(trial)
+        earlier = completed_with_weights(trial)
+        if earlier is not None:
+            return self.repeat(trial, earlier)
         trial_dir = Path(self.args.out).resolve() / "trials" / str(trial.number)
         if trial_dir.exists():  # left by another study in the same --out: trial numbers restart per study
             shutil.rmtree(trial_dir)
@@ -323,6 +334,21 @@ class TrialRunner:
         if self.args.scalarize:
             return scalarized(metrics, self.args.objective_weights, self.duration)
         return tuple(metrics[key] for key in OBJECTIVE_KEYS)
+
+    def repeat(self, trial: optuna.Trial, earlier: FrozenTrial) -> float | tuple[float, ...]:
+        """The result of ``earlier``, a completed trial with the same weights, without training again.
+
+        NSGA-II's child is a copy of a parent when neither crossover nor mutation changed it; with every trial's
+        training seed the same, the training would repeat that parent's run (on the same CPU: floats differ
+        across CPUs).
+        """
+        for key, value in earlier.user_attrs.items():
+            if key not in ("recovered_from_trial", "repeat_of_trial"):
+                trial.set_user_attr(key, value)  # the metrics, and trial_dir: the run is earlier's
+        trial.set_user_attr("repeat_of_trial", earlier.number)
+        set_success_constraint(trial, earlier.user_attrs["success_rate"], self.args.min_success)
+        print(f"Trial {trial.number}: the weights of trial {earlier.number}; its result, not trained again", flush=True)
+        return earlier.values[0] if self.args.scalarize else tuple(earlier.values)
 
     def train(self, trial: optuna.Trial, trial_dir: Path, conf_file: Path) -> dict[str, float]:
         """Train and test; with ``--scalarize`` report each checkpoint as it appears and stop a pruned trial."""
