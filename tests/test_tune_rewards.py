@@ -439,3 +439,22 @@ def test_a_trial_with_the_weights_of_a_completed_one_takes_its_result(tmp_path, 
     assert not (out / "trials" / "1").exists()  # not trained again
     table = pd.read_csv(out / "trials.csv")
     assert table.loc[table["number"] == 1, "repeat_of_trial"].item() == 0
+
+
+def test_a_worker_continued_with_its_sampler_seed_does_not_replay_its_draws(tmp_path, conf_file):
+    """Each command of a worker with ``--sampler-seed 1`` draws anew: the same seed on the same study would give its
+    first command's weights again (to be trained twice)."""
+    args = tune_rewards.parse_args(tiny_args(conf_file, tmp_path / "out", sqlite(tmp_path), "reseed", 0,
+                                             "--sampler-seed", "1", "--no-paper-trial"))  # fmt: skip
+    runner = tune_rewards.TrialRunner(args, args.base, args.ranges)
+    drawn = []
+    for _ in range(3):  # three commands of the same worker, one trial each
+        study = tune_rewards.open_study(args, tune_rewards.make_storage(args.storage))
+        trial = study.ask()
+        drawn.append(runner.sample(trial))
+        study.tell(trial, [0.0, 1.0, 10.0])
+    assert len({tuple(sorted(weights.items())) for weights in drawn}) == 3
+    fresh = tune_rewards.open_study(args, tune_rewards.make_storage(f"sqlite:///{tmp_path / 'other.db'}"))
+    assert runner.sample(fresh.ask()) == drawn[0]  # a new study starts from the seed itself
+    assert tune_rewards.sampler_seed(1, 0) == 1 and tune_rewards.sampler_seed(None, 5) is None
+    assert tune_rewards.sampler_seed(1, 5) == tune_rewards.sampler_seed(1, 5) != tune_rewards.sampler_seed(1, 6)

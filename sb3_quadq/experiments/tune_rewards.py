@@ -407,10 +407,20 @@ def set_success_constraint(trial: optuna.Trial, success_rate: float, min_success
     trial.set_constraint("success_rate", min_success - success_rate)
 
 
-def make_sampler(args: argparse.Namespace) -> optuna.samplers.BaseSampler:
+def sampler_seed(seed: int | None, n_trials: int) -> int | None:
+    """The sampler's seed for a command that finds ``n_trials`` trials in the study: ``--sampler-seed`` itself for a
+    new study, else mixed with ``n_trials``. A worker continued with its seed would otherwise replay its first
+    command's draws: with the same parents, NSGA-II's children are that command's again (weights trained twice)."""
+    if seed is None or n_trials == 0:
+        return seed
+    return int(np.random.SeedSequence([seed, n_trials]).generate_state(1)[0])
+
+
+def make_sampler(args: argparse.Namespace, n_trials: int = 0) -> optuna.samplers.BaseSampler:
+    seed = sampler_seed(args.sampler_seed, n_trials)
     if args.scalarize:
-        return optuna.samplers.TPESampler(seed=args.sampler_seed)
-    return optuna.samplers.NSGAIISampler(population_size=args.population_size, seed=args.sampler_seed)
+        return optuna.samplers.TPESampler(seed=seed)
+    return optuna.samplers.NSGAIISampler(population_size=args.population_size, seed=seed)
 
 
 def open_study(args: argparse.Namespace, storage: optuna.storages.BaseStorage) -> optuna.Study:
@@ -426,6 +436,7 @@ def open_study(args: argparse.Namespace, storage: optuna.storages.BaseStorage) -
     except optuna.exceptions.DuplicatedStudyError:
         study = optuna.load_study(study_name=args.study_name, storage=storage, sampler=sampler, pruner=pruner)
         check_settings(study, settings)
+        study.sampler = make_sampler(args, len(study.trials))
         with warnings.catch_warnings():  # trials of workers that died (no heartbeat for 120 s) become FAIL now
             warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
             optuna.storages.fail_stale_trials(study)
