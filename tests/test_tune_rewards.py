@@ -425,18 +425,25 @@ def test_a_trial_whose_worker_died_after_its_training_is_recorded(tmp_path, conf
     assert len(optuna.load_study(study_name="died", storage=storage).trials) == 2
 
 
-def test_a_trial_with_the_weights_of_a_completed_one_takes_its_result(tmp_path, conf_file):
+@pytest.mark.parametrize("scalarize", [False, True])
+def test_a_trial_with_the_weights_of_a_completed_one_is_not_trained_again(tmp_path, conf_file, scalarize):
+    """NSGA-II: pruned (a copy would enter the next parents twice); TPE (--scalarize): the earlier trial's result."""
     out, storage = tmp_path / "out", sqlite(tmp_path)
-    tune_rewards.main(tiny_args(conf_file, out, storage, "repeat", 1))  # trial 0: the paper's weights, trained
+    extra = ["--scalarize"] if scalarize else []
+    tune_rewards.main(tiny_args(conf_file, out, storage, "repeat", 1, *extra))  # trial 0: the paper's weights, trained
     study = optuna.load_study(study_name="repeat", storage=storage)
-    study.enqueue_trial(dict(RAMP_MERGE_WEIGHTS))  # as NSGA-II's child that neither crossover nor mutation changed
-    tune_rewards.main(tiny_args(conf_file, out, storage, "repeat", 1))
+    study.enqueue_trial(dict(RAMP_MERGE_WEIGHTS))  # as NSGA-II's child of one parent that mutation left unchanged
+    tune_rewards.main(tiny_args(conf_file, out, storage, "repeat", 1, *extra))
     first, second = optuna.load_study(study_name="repeat", storage=storage).trials
-    assert second.state == TrialState.COMPLETE and second.params == first.params
-    assert second.values == first.values and second.user_attrs["repeat_of_trial"] == 0
-    assert second.user_attrs["trial_dir"] == first.user_attrs["trial_dir"]
-    assert second.constraints == first.constraints
+    assert second.params == first.params and second.user_attrs["repeat_of_trial"] == 0
     assert not (out / "trials" / "1").exists()  # not trained again
+    if scalarize:
+        assert second.state == TrialState.COMPLETE and second.values == first.values
+        assert second.user_attrs["trial_dir"] == first.user_attrs["trial_dir"]
+        assert second.constraints == first.constraints
+    else:
+        assert second.state == TrialState.PRUNED and "success_rate" not in second.user_attrs
+        assert pd.read_csv(out / "pareto_front.csv")["number"].tolist() == [0]
     table = pd.read_csv(out / "trials.csv")
     assert table.loc[table["number"] == 1, "repeat_of_trial"].item() == 0
 

@@ -310,7 +310,7 @@ class TrialRunner:
         weights = self.sample(trial)
         earlier = completed_with_weights(trial)
         if earlier is not None:
-            return self.repeat(trial, earlier)
+            return self.repeat(trial, earlier)  # or TrialPruned
         trial_dir = Path(self.args.out).resolve() / "trials" / str(trial.number)
         if trial_dir.exists():  # left by another study in the same --out: trial numbers restart per study
             shutil.rmtree(trial_dir)
@@ -335,20 +335,25 @@ class TrialRunner:
             return scalarized(metrics, self.args.objective_weights, self.duration)
         return tuple(metrics[key] for key in OBJECTIVE_KEYS)
 
-    def repeat(self, trial: optuna.Trial, earlier: FrozenTrial) -> float | tuple[float, ...]:
-        """The result of ``earlier``, a completed trial with the same weights, without training again.
+    def repeat(self, trial: optuna.Trial, earlier: FrozenTrial) -> float:
+        """A trial with the weights of ``earlier``, a completed trial, is not trained again: with every trial's seed the
+        same it would repeat that run (on the same CPU; floats differ across CPUs).
 
-        NSGA-II's child is a copy of a parent when neither crossover nor mutation changed it; with every trial's
-        training seed the same, the training would repeat that parent's run (on the same CPU: floats differ
-        across CPUs).
+        NSGA-II's child is a copy of a parent when the tournament picks one parent twice and mutation leaves it; as a
+        completed trial it would enter the next parents twice and breed more copies, so it is pruned (in no
+        generation; the sampler draws another child). TPE ranks pruned trials without intermediate values among the
+        worst, so with ``--scalarize`` it takes ``earlier``'s result (Optuna's FAQ recipe for duplicates).
         """
+        trial.set_user_attr("repeat_of_trial", earlier.number)
+        if not self.args.scalarize:
+            print(f"Trial {trial.number}: the weights of trial {earlier.number}; pruned, not trained again", flush=True)
+            raise optuna.TrialPruned(f"the weights of trial {earlier.number}")
         for key, value in earlier.user_attrs.items():
             if key not in ("recovered_from_trial", "repeat_of_trial"):
                 trial.set_user_attr(key, value)  # the metrics, and trial_dir: the run is earlier's
-        trial.set_user_attr("repeat_of_trial", earlier.number)
         set_success_constraint(trial, earlier.user_attrs["success_rate"], self.args.min_success)
         print(f"Trial {trial.number}: the weights of trial {earlier.number}; its result, not trained again", flush=True)
-        return earlier.values[0] if self.args.scalarize else tuple(earlier.values)
+        return earlier.values[0]
 
     def train(self, trial: optuna.Trial, trial_dir: Path, conf_file: Path) -> dict[str, float]:
         """Train and test; with ``--scalarize`` report each checkpoint as it appears and stop a pruned trial."""
@@ -854,7 +859,7 @@ def main(argv: list[str] | None = None) -> None:
     if interrupted:
         raise SystemExit(130)
     mine = [trial for trial in study.trials if trial.number in runner.numbers]
-    if args.n_trials and mine and not any(trial.state == TrialState.COMPLETE for trial in mine):
+    if args.n_trials and mine and not any(trial.state in (TrialState.COMPLETE, TrialState.PRUNED) for trial in mine):
         errors = sorted({str(trial.user_attrs.get("error", trial.state.name)) for trial in mine})
         raise SystemExit(f"tune_rewards: error: none of this command's {len(mine)} trials completed: {'; '.join(errors)}")
 
