@@ -92,6 +92,24 @@ def test_summary_counts_unfinished_episodes_at_the_time_limit():
     summary = tune_rewards.summarize_checkpoint(lane_change, duration=40.0)
     assert summary["completion_time"] == pytest.approx((10 + 12 + 40 + 40) / 4) and summary["success_rate"] == 0.6
     assert math.isnan(tune_rewards.summarize_checkpoint(lane_change.iloc[[4]], 40.0)["completion_time"])
+    # How the episodes ended: the rate of each termination reason that occurred.
+    merge = rows.assign(termination_reason=["success", "success", "collision", "forced_braking"])
+    endings = {k: v for k, v in tune_rewards.summarize_checkpoint(merge, 40.0).items() if k.startswith("ending_")}
+    assert endings == {"ending_collision": 0.25, "ending_forced_braking": 0.25, "ending_success": 0.5}
+
+
+def test_trials_table_counts_a_reason_a_trial_never_saw_as_none_of_its_endings():
+    study = optuna.create_study(directions=["minimize"] * 3)
+    distributions = {"action": optuna.distributions.FloatDistribution(0.1, 10)}
+    for action, endings in ((1.0, {"ending_success": 1.0}), (2.0, {"ending_success": 0.7, "ending_unsafe_merge": 0.3})):
+        metrics = {**dict.fromkeys(tune_rewards.OBJECTIVE_KEYS, 0.0), "success_rate": endings["ending_success"], **endings}
+        study.add_trial(optuna.trial.create_trial(params={"action": action}, distributions=distributions,
+                                                  values=[0.0] * 3, user_attrs=metrics))  # fmt: skip
+    study.add_trial(optuna.trial.create_trial(params={"action": 3.0}, distributions=distributions,
+                                              state=TrialState.FAIL, user_attrs={"error": "boom"}))  # fmt: skip
+    table = tune_rewards.trials_table(study, {"action": 1.0}).set_index("number")
+    assert table["ending_unsafe_merge"].tolist()[:2] == [0.0, 0.3]
+    assert math.isnan(table.loc[2, "ending_unsafe_merge"]) and math.isnan(table.loc[2, "ending_success"])
 
 
 def test_a_study_with_the_earlier_completion_time_is_not_continued():
@@ -105,7 +123,6 @@ def test_a_study_with_the_earlier_completion_time_is_not_continued():
     earlier.set_user_attr("env", "LaneChange-v0")  # settings recorded, but not the completion time's definition
     with pytest.raises(SystemExit, match="study 'earlier' was made by an earlier tuner whose completion time"):
         tune_rewards.check_settings(earlier, settings)
-
 
 
 def test_a_worker_joining_while_the_study_is_created_continues_it(tmp_path, conf_file, monkeypatch):
@@ -125,6 +142,7 @@ def test_a_worker_joining_while_the_study_is_created_continues_it(tmp_path, conf
     monkeypatch.setattr(optuna.Study, "set_user_attr", set_then_join)
     tune_rewards.open_study(args, storage)
     assert len(seen) == len(settings) and seen[-1] == settings
+
 
 def test_pareto_front_and_knee():
     points = np.array([[0.0, 1.0, 10.0], [0.0, 0.5, 12.0], [0.0, 1.0, 12.0], [0.5, 0.1, 9.0]])
@@ -147,7 +165,7 @@ def test_pareto_front_and_knee():
         infeasible.add_trial(optuna.trial.create_trial(params=trial.params, distributions=trial.distributions,
                                                        values=trial.values, user_attrs=trial.user_attrs,
                                                        constraints={"success_rate": 1.0}))  # fmt: skip
-    assert sorted(tune_rewards.pareto_front(infeasible, tune_rewards.trials_table(infeasible, {})) ["number"]) == [0, 1, 3]
+    assert sorted(tune_rewards.pareto_front(infeasible, tune_rewards.trials_table(infeasible, {}))["number"]) == [0, 1, 3]
 
 
 def test_importances_name_the_weight_that_drives_each_objective():

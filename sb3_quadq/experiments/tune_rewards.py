@@ -228,7 +228,8 @@ def summarize_checkpoint(rows: pd.DataFrame, duration: float) -> dict[str, float
     :param duration: the episode time limit [s], the completion time of an episode that did not complete the task;
         the completion time is the mean over the episodes that pose the task (the lane change's commanded ones)
     :return: the objectives, ``success_rate`` and the other driving metrics (means over episodes; min_gap and
-        min_ttc: the smallest over episodes)
+        min_ttc: the smallest over episodes), and ``ending_<reason>``: the fraction of episodes that ended so, for each
+        termination reason that occurred (a ramp merge's failures: merge_failed, unsafe_merge, forced_braking ...)
     """
     success = rows["is_success"].astype(float).fillna(0.0)
     completion = rows["completion_time"].astype(float).where(success > 0.5, duration).fillna(duration)
@@ -247,6 +248,9 @@ def summarize_checkpoint(rows: pd.DataFrame, duration: float) -> dict[str, float
         "min_ttc": float(rows["min_ttc"].astype(float).min()),
         "timesteps": int(rows["timesteps"].iloc[0]),
     }
+    if "termination_reason" in rows:  # how the unsuccessful episodes failed: collisions are not the only unsafe ending
+        endings = rows["termination_reason"].fillna("unknown").value_counts(normalize=True)
+        summary.update({f"ending_{reason}": float(rate) for reason, rate in sorted(endings.items())})
     return summary
 
 
@@ -517,6 +521,10 @@ def trials_table(study: optuna.Study, paper: dict[str, float]) -> pd.DataFrame:
     frame = frame.drop(columns=[c for c in frame if c.startswith("values_") or c == "user_attrs_trial_dir"])
     frame = frame.rename(columns=lambda c: "scalarized" if c.startswith("value") else
                          c.replace("params_", "w_", 1).removeprefix("user_attrs_"))  # fmt: skip
+    endings = [c for c in frame if c.startswith("ending_")]
+    if endings:  # a reason that a measured trial never saw ended none of its episodes
+        measured = frame["success_rate"].notna()
+        frame.loc[measured, endings] = frame.loc[measured, endings].fillna(0.0)
     weights = frame[[f"w_{name}" for name in paper if f"w_{name}" in frame]]
     is_paper = np.isclose(weights.to_numpy(dtype=float), [paper[c[2:]] for c in weights]).all(axis=1)
     frame.insert(2, "paper_weights", is_paper & (len(weights.columns) == len(paper)))
