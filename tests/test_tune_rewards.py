@@ -186,6 +186,16 @@ def test_importances_name_the_weight_that_drives_each_objective():
     assert frame["collision_rate"].isna().all() and frame["success_rate"].isna().all()  # constant: nothing to explain
     assert frame.equals(tune_rewards.importances(study))  # seeded
     assert tune_rewards.importances(optuna.create_study(directions=["minimize"] * 3)).empty
+    # Which way each weight pushes: a heavier action weight, less jerk; a heavier time weight, a shorter completion.
+    table = tune_rewards.trials_table(study, {"action": 1.0, "time": 1.0})
+    signs = tune_rewards.correlations(table)
+    assert list(signs.index) == ["action", "time"] and list(signs.columns) == list(frame.columns)
+    assert signs.loc["action", "rms_jerk"] == pytest.approx(-1.0)
+    assert signs.loc["time", "completion_time"] == pytest.approx(-1.0)
+    assert abs(signs.loc["time", "rms_jerk"]) < 0.5 and signs["success_rate"].isna().all()
+    # A copy of an earlier trial's weights (recorded with its result under --scalarize) is counted once.
+    copies = pd.concat([table, table.iloc[[0] * 30].assign(repeat_of_trial=0.0)], ignore_index=True)
+    assert tune_rewards.correlations(copies).equals(signs)
 
 
 def test_paper_standing_lists_the_trials_that_dominate_it():

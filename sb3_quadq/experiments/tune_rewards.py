@@ -619,6 +619,20 @@ def importances(study: optuna.Study, seed: int = 0) -> pd.DataFrame:
     return frame
 
 
+def correlations(table: pd.DataFrame) -> pd.DataFrame:
+    """Spearman's rank correlation of each weight with each objective, the success rate and each ending, over the
+    completed trials (a copy of an earlier trial's weights counted once): its sign says which way a weight pushes,
+    which fANOVA's importances do not. One row per weight; NaN for a quantity that did not vary."""
+    weights = [c for c in table if c.startswith("w_")]
+    targets = [c for c in (*IMPORTANCE_TARGETS, *sorted(c for c in table if c.startswith("ending_"))) if c in table]
+    done = table[table["state"] == "COMPLETE"]
+    if "repeat_of_trial" in done:
+        done = done[done["repeat_of_trial"].isna()]
+    with np.errstate(invalid="ignore", divide="ignore"):  # a constant column: NaN
+        frame = done[weights + targets].astype(float).corr(method="spearman")
+    return frame.loc[weights, targets].rename(index=lambda c: c.removeprefix("w_")).rename_axis("weight")
+
+
 def paper_standing(table: pd.DataFrame, front: pd.DataFrame) -> dict[str, Any] | None:
     """Where the paper's weights sit: their trial, its metrics, whether it is on the front, and the completed
     feasible trials that dominate it (no worse on every objective, better on one); ``None`` without that trial."""
@@ -678,8 +692,8 @@ def plot_front(
 
 
 def write_outputs(study: optuna.Study, args: argparse.Namespace, base: dict[str, Any]) -> None:
-    """``trials.csv``, ``pareto_front.csv``, ``pareto_front.png``, ``importances.csv``, ``study.json`` (with where the
-    paper's weights sit) and the exported config."""
+    """``trials.csv``, ``pareto_front.csv``, ``pareto_front.png``, ``importances.csv``, ``correlations.csv``,
+    ``study.json`` (with where the paper's weights sit) and the exported config."""
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     table = trials_table(study, paper_weights(args.env))
@@ -696,13 +710,14 @@ def write_outputs(study: optuna.Study, args: argparse.Namespace, base: dict[str,
     plot_front(table, front, chosen, label, out / "pareto_front.png", title)
     exported = export_trial(study, chosen, args, base) if chosen is not None else None
     importances(study).to_csv(out / "importances.csv")
+    correlations(table).to_csv(out / "correlations.csv")
     summary = {"study_name": args.study_name, "storage": mask_url(args.storage), **study_settings(args),
                "ranges": {name: list(bounds) for name, bounds in args.ranges.items()},
                "states": table["state"].value_counts().to_dict() if not table.empty else {},
                "exported_trial": chosen, "exported_config": str(exported) if exported else None,
                "paper_weights": paper_standing(table, front)}  # fmt: skip
     (out / "study.json").write_text(json.dumps(summary, indent=2))
-    print(f"Outputs in {out}: pareto_front.csv, pareto_front.png, trials.csv, importances.csv, study.json"
+    print(f"Outputs in {out}: pareto_front.csv, pareto_front.png, trials.csv, importances.csv, correlations.csv, study.json"
           + (f", {exported.name} (trial {chosen})" if exported else ""), flush=True)  # fmt: skip
 
 
