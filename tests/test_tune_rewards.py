@@ -21,6 +21,7 @@ from optuna.trial import TrialState
 from sb3_quadq import cli
 from sb3_quadq.envs.rewards import RAMP_MERGE_WEIGHTS
 from sb3_quadq.experiments import tune_rewards
+from sb3_quadq.experiments.matrix import ENTRIES
 
 ROOT = Path(__file__).resolve().parents[1]
 POSTGRES_ENV = "SB3_QUADQ_TEST_POSTGRES_URL"
@@ -493,3 +494,18 @@ def test_a_worker_continued_with_its_sampler_seed_does_not_replay_its_draws(tmp_
     assert runner.sample(fresh.ask()) == drawn[0]  # a new study starts from the seed itself
     assert tune_rewards.sampler_seed(1, 0) == 1 and tune_rewards.sampler_seed(None, 5) is None
     assert tune_rewards.sampler_seed(1, 5) == tune_rewards.sampler_seed(1, 5) != tune_rewards.sampler_seed(1, 6)
+
+
+def test_the_merge_knee_config_is_the_committed_studys_knee_on_quadq_fast():
+    """zoo_configs/quadq_fast_rewards_knee.yml (compare's quadq-fast-rewards-knee): quadq_fast.yml's RampMerge-v1 entry,
+    the config the study's trials ran, with the weights of the knee point that the committed study exported."""
+    folder = ROOT / "docs" / "results" / "tuning" / "RampMerge-v1"
+    knee = json.loads((folder / "study.json").read_text())["exported_trial"]
+    front = pd.read_csv(folder / "pareto_front.csv")
+    assert front.loc[front["knee"], "number"].tolist() == [knee]
+    row = pd.read_csv(folder / "trials.csv").set_index("number").loc[knee]
+    entry = yaml.safe_load((ROOT / "zoo_configs" / "quadq_fast_rewards_knee.yml").read_text())["RampMerge-v1"]
+    weights = entry.pop("env_kwargs")["config"]["reward_weights"]
+    assert weights == pytest.approx({name: row[f"w_{name}"] for name in RAMP_MERGE_WEIGHTS}, rel=1e-12)
+    assert entry == yaml.safe_load((ROOT / "zoo_configs" / "quadq_fast.yml").read_text())["RampMerge-v1"]
+    assert ENTRIES["quadq-fast-rewards-knee"].conf_file == "quadq_fast_rewards_knee.yml"

@@ -5,7 +5,7 @@
 # checkpoint's 100 test scenarios). The front's smoothest point with ≥ 95 % success: RMS jerk 0.73 m/s³ against the
 # paper weights' 0.93, completion time 4.9 s against 3.5 s, 98 % success against 100 %.
 # The knee point of that front is the paper's Table 1 weights themselves (trial 0; the "quadq" entry with quadq_tuned.yml).
-# RampMerge-v1: no study has run yet.
+# RampMerge-v1: the study ran with QuadQ-fast; its knee point is zoo_configs/quadq_fast_rewards_knee.yml.
 LaneChange-v0:
   n_timesteps: 160000
   policy: QuadQPolicy

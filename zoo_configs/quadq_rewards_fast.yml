@@ -5,7 +5,7 @@
 # checkpoint's 100 test scenarios). The front's next point faster than the paper's weights: completion time 3.2 s
 # against 3.5 s, RMS jerk 1.22 m/s³ against 0.93, 100 % success (the points beyond it gain 0.5-0.6 s for +0.8 m/s³).
 # The knee point of that front is the paper's Table 1 weights themselves (trial 0; the "quadq" entry with quadq_tuned.yml).
-# RampMerge-v1: no study has run yet.
+# RampMerge-v1: the study ran with QuadQ-fast; its knee point is zoo_configs/quadq_fast_rewards_knee.yml.
 LaneChange-v0:
   n_timesteps: 160000
   policy: QuadQPolicy

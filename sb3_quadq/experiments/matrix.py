@@ -196,6 +196,9 @@ ENTRIES = {
     # them beside "quadq" with --conf-file quadq=zoo_configs/quadq_tuned.yml to compare the paper's weights with them.
     "quadq-rewards-comfort": Entry("quadq", "QuadQ, front's comfort weights", conf_file="quadq_rewards_comfort.yml"),
     "quadq-rewards-fast": Entry("quadq", "QuadQ, front's fast weights", conf_file="quadq_rewards_fast.yml"),
+    # quadq_fast.yml's settings with the knee point of the merge's tuning study (its trials ran QuadQ-fast): run it beside
+    # "quadq-fast" to compare the paper's weights with it.
+    "quadq-fast-rewards-knee": Entry("quadq", "QuadQ-fast, front's knee weights", conf_file="quadq_fast_rewards_knee.yml"),
     "ddpg": Entry("ddpg", "DDPG"),
     "td3": Entry("td3", "TD3"),
     "sac": Entry("sac", "SAC"),

@@ -1,0 +1,30 @@
+# QuadQ-fast (zoo_configs/quadq_fast.yml, its budget: 500k steps) with the reward weights of the knee point of the
+# RampMerge-v1 reward-tuning study (docs/results/tuning): trial 7 of study quadq-fast-RampMerge-v1-rewards (40 distinct
+# weight sets of 50k steps, seed 0, the last checkpoint's 100 test scenarios): 94 % success, no collision, RMS jerk
+# 2.15 m/s³ and completion time 12.0 s, against 88 %, 1.87 m/s³ and 14.1 s for the paper's Table 1 weights (trial 0).
+# Compare entry quadq-fast-rewards-knee, beside quadq-fast (the paper's weights):
+#   python -m sb3_quadq.experiments.compare --algos quadq-fast quadq-fast-rewards-knee --envs RampMerge-v1 --seeds 0 1 2 --out OUT
+RampMerge-v1:
+  n_timesteps: 500000
+  policy: QuadQPolicy
+  learning_rate: lin_1e-3
+  buffer_size: 100000
+  learning_starts: 100
+  batch_size: 64
+  gamma: 0.99
+  tau: 0.005
+  target_update_interval: 1
+  pretrain_steps: 1000
+  exploration_noise_std: 0.1
+  n_steps: 10
+  gradient_steps: 2
+  policy_kwargs: 'dict(twin_value=True, pid_rate_mask=[1, 0], excluded_features={''observation'':
+    [1], ''control_error_rate'': [1]})'
+  exploration_noise_final_std: 0.02
+  exploration_fraction: 0.5
+  env_kwargs:
+    config:
+      reward_weights:
+        gap_distance: 0.002357873072646738
+        action: 0.24552259092329837
+        time: 0.03108171348861197
