@@ -197,6 +197,13 @@ def test_importances_name_the_weight_that_drives_each_objective():
     # A copy of an earlier trial's weights (recorded with its result under --scalarize) is counted once.
     copies = pd.concat([table, table.iloc[[0] * 30].assign(repeat_of_trial=0.0)], ignore_index=True)
     assert tune_rewards.correlations(copies).equals(signs)
+    copied = optuna.create_study(directions=["minimize"] * 3)
+    copied.add_trials(study.trials)
+    for _ in range(30):  # completed copies of trial 0 would weigh its weights 31 times in fANOVA's forest
+        first = study.trials[0]
+        copied.add_trial(optuna.trial.create_trial(params=first.params, distributions=first.distributions, values=first.values,
+                                                   user_attrs={**first.user_attrs, "repeat_of_trial": 0}))  # fmt: skip
+    assert tune_rewards.importances(copied).equals(frame)
 
 
 def test_paper_standing_lists_the_trials_that_dominate_it():

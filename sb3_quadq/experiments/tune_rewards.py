@@ -74,6 +74,8 @@ RANGE_FACTOR = 10.0
 #: What the completion time is averaged over; a study's record of it (studies before it averaged over every episode,
 #: a lane-keeping one counting as the time limit).
 COMPLETION_TIME = "episodes that pose the task"
+#: Prefix of the fraction of a checkpoint's episodes that ended for each reason (``ending_collision``, ...).
+ENDING_PREFIX = "ending_"
 POLL_SECONDS = 0.5
 SCHEMA_RETRIES = 5
 
@@ -250,7 +252,7 @@ def summarize_checkpoint(rows: pd.DataFrame, duration: float) -> dict[str, float
     }
     if "termination_reason" in rows:  # how the unsuccessful episodes failed: collisions are not the only unsafe ending
         endings = rows["termination_reason"].fillna("unknown").value_counts(normalize=True)
-        summary.update({f"ending_{reason}": float(rate) for reason, rate in sorted(endings.items())})
+        summary.update({f"{ENDING_PREFIX}{reason}": float(rate) for reason, rate in sorted(endings.items())})
     return summary
 
 
@@ -521,7 +523,7 @@ def trials_table(study: optuna.Study, paper: dict[str, float]) -> pd.DataFrame:
     frame = frame.drop(columns=[c for c in frame if c.startswith("values_") or c == "user_attrs_trial_dir"])
     frame = frame.rename(columns=lambda c: "scalarized" if c.startswith("value") else
                          c.replace("params_", "w_", 1).removeprefix("user_attrs_"))  # fmt: skip
-    endings = [c for c in frame if c.startswith("ending_")]
+    endings = [c for c in frame if c.startswith(ENDING_PREFIX)]
     if endings:  # a reason that a measured trial never saw ended none of its episodes
         measured = frame["success_rate"].notna()
         frame.loc[measured, endings] = frame.loc[measured, endings].fillna(0.0)
@@ -603,8 +605,13 @@ def importances(study: optuna.Study, seed: int = 0) -> pd.DataFrame:
     """Optuna's fANOVA importance of each weight for each objective and for the success rate, over the completed
     trials (``optuna.importance.get_param_importances``, seeded): one row per weight, one column per target, each
     column summing to 1. A target that does not vary over the trials (e.g. no collision in any) has no variance to
-    explain: its column is NaN, as it is with fewer than two completed trials."""
+    explain: its column is NaN, as it is with fewer than two completed trials. A copy of an earlier trial's weights
+    (``repeat_of_trial``, completed under ``--scalarize``) is counted once, as in :func:`correlations`."""
     done = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
+    if any("repeat_of_trial" in trial.user_attrs for trial in done):
+        done = [trial for trial in done if "repeat_of_trial" not in trial.user_attrs]
+        study = optuna.create_study(directions=study.directions)  # in memory: the distinct trials alone
+        study.add_trials(done)
     names = sorted({name for trial in done for name in trial.params})
     frame = pd.DataFrame(np.nan, index=pd.Index(names, name="weight"), columns=list(IMPORTANCE_TARGETS))
     for key in IMPORTANCE_TARGETS:
@@ -624,7 +631,7 @@ def correlations(table: pd.DataFrame) -> pd.DataFrame:
     completed trials (a copy of an earlier trial's weights counted once): its sign says which way a weight pushes,
     which fANOVA's importances do not. One row per weight; NaN for a quantity that did not vary."""
     weights = [c for c in table if c.startswith("w_")]
-    targets = [c for c in (*IMPORTANCE_TARGETS, *sorted(c for c in table if c.startswith("ending_"))) if c in table]
+    targets = [c for c in (*IMPORTANCE_TARGETS, *sorted(c for c in table if c.startswith(ENDING_PREFIX))) if c in table]
     done = table[table["state"] == "COMPLETE"]
     if "repeat_of_trial" in done:
         done = done[done["repeat_of_trial"].isna()]
