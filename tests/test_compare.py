@@ -858,6 +858,18 @@ def test_report_settings_come_from_every_runs_record(tmp_path):
     assert "Overrides for every run (`-params`): `gamma:0.9`." in (tmp_path / "report.md").read_text()
 
 
+def test_report_header_says_which_seeds_its_tables_hold_mid_study(tmp_path):
+    """A matrix with a seed still training names the seeds of its finished runs, not only the seeds planned."""
+    for seed in (0, 1):
+        fake_compare_run(tmp_path, "quadq-fast", "RampMerge-v1", seed, [1.0] * 4, [1.0] * 4)
+    report.write_report(tmp_path)
+    assert "Seeds: 0, 1. Runs: 2 finished of 2.\n" in (tmp_path / "report.md").read_text()
+    compare.write_run_file(compare.Run("quadq-fast", "RampMerge-v1", 1).log_folder(tmp_path), {"status": "running"})
+    report.write_report(tmp_path)
+    md = (tmp_path / "report.md").read_text()
+    assert "Seeds: 0, 1. Runs: 1 finished of 2. The tables and figures hold the finished runs only: seeds 0." in md
+
+
 @pytest.mark.parametrize(
     ("algos", "title"),
     [

@@ -633,12 +633,11 @@ def settings_lines(info: dict[str, Any], runs: pd.DataFrame) -> list[str]:
         budgets = [str(settings.get("n_timesteps") or "each zoo config's n_timesteps")]
     same = "the same for every algorithm" if len(budgets) == 1 else "each run's in its command"
     configs = conf_files_used(settings, started)
-    seeds = ", ".join(str(s) for s in sorted(runs["seed"].unique())) if len(runs) else "–"
     lines = [
         f"Budget: {' / '.join(budgets)} env steps per run, {same}; {settings.get('n_checkpoints', '?')} "
         f"checkpoints × {settings.get('checkpoint_episodes', '?')} deterministic test episodes (the same scenarios "
         "in every run).",
-        f"Seeds: {seeds}. Runs: {int((runs['status'] == 'done').sum()) if len(runs) else 0} finished of {len(runs)}.",
+        seeds_line(runs),
         *excluded_lines(runs),
         "Zoo configs: " + ", ".join(f"`{path}` ({', '.join(names)})" for path, names in configs.items()) + ".",
     ]
@@ -661,6 +660,19 @@ def overrides_lines(settings: dict[str, Any], started: pd.DataFrame) -> list[str
     if len(recorded) == 1:
         return ["Overrides for every run (`-params`): " + ", ".join(f"`{h}`" for h in json.loads(recorded.pop())) + "."]
     return ["Overrides (`-params`) differ between the runs: each run's are in its command (runs table)."]
+
+
+def seeds_line(runs: pd.DataFrame) -> str:
+    """The seeds of the matrix and, mid-study, the seeds the tables hold (only finished runs enter them)."""
+    if not len(runs):
+        return "Seeds: –. Runs: 0 finished of 0."
+    done = runs[runs["status"] == "done"]
+    listed = ", ".join(str(s) for s in sorted(runs["seed"].unique()))
+    finished = ", ".join(str(s) for s in sorted(done["seed"].unique())) or "none"
+    line = f"Seeds: {listed}. Runs: {len(done)} finished of {len(runs)}."
+    if done["seed"].nunique() < runs["seed"].nunique():
+        line += f" The tables and figures hold the finished runs only: seeds {finished}."
+    return line
 
 
 def started_runs(runs: pd.DataFrame) -> pd.DataFrame:

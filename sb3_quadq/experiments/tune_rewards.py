@@ -76,6 +76,10 @@ RANGE_FACTOR = 10.0
 COMPLETION_TIME = "episodes that pose the task"
 #: Prefix of the fraction of a checkpoint's episodes that ended for each reason (``ending_collision``, ...).
 ENDING_PREFIX = "ending_"
+#: User attribute of a trial with the weights of an earlier completed trial (its number).
+REPEAT_OF = "repeat_of_trial"
+#: User attribute of a trial re-created from a failed one whose run had finished (the failed trial's number).
+RECOVERED_FROM = "recovered_from_trial"
 POLL_SECONDS = 0.5
 SCHEMA_RETRIES = 5
 
@@ -350,12 +354,12 @@ class TrialRunner:
         generation; the sampler draws another child). TPE ranks pruned trials without intermediate values among the
         worst, so with ``--scalarize`` it takes ``earlier``'s result (Optuna's FAQ recipe for duplicates).
         """
-        trial.set_user_attr("repeat_of_trial", earlier.number)
+        trial.set_user_attr(REPEAT_OF, earlier.number)
         if not self.args.scalarize:
             print(f"Trial {trial.number}: the weights of trial {earlier.number}; pruned, not trained again", flush=True)
             raise optuna.TrialPruned(f"the weights of trial {earlier.number}")
         for key, value in earlier.user_attrs.items():
-            if key not in ("recovered_from_trial", "repeat_of_trial"):
+            if key not in (RECOVERED_FROM, REPEAT_OF):
                 trial.set_user_attr(key, value)  # the metrics, and trial_dir: the run is earlier's
         set_success_constraint(trial, earlier.user_attrs["success_rate"], self.args.min_success)
         print(f"Trial {trial.number}: the weights of trial {earlier.number}; its result, not trained again", flush=True)
@@ -474,7 +478,7 @@ def recover_finished_trials(study: optuna.Study, args: argparse.Namespace) -> No
     holds every checkpoint: its result is added as a new COMPLETE trial with the same weights, with the user
     attribute ``recovered_from_trial``. Otherwise the enqueued trial 0, the paper's weights, would be lost that way.
     """
-    recovered = {t.user_attrs.get("recovered_from_trial") for t in study.trials}
+    recovered = {t.user_attrs.get(RECOVERED_FROM) for t in study.trials}
     duration = time_limit(args.base, args.env)
     for trial in study.get_trials(deepcopy=False, states=(TrialState.FAIL,)):
         trial_dir = trial.user_attrs.get("trial_dir")
@@ -490,7 +494,7 @@ def recover_finished_trials(study: optuna.Study, args: argparse.Namespace) -> No
             metrics[key] for key in OBJECTIVE_KEYS]  # fmt: skip
         study.add_trial(optuna.trial.create_trial(
             params=trial.params, distributions=trial.distributions, values=values,
-            user_attrs={**metrics, "trial_dir": trial_dir, "recovered_from_trial": trial.number},
+            user_attrs={**metrics, "trial_dir": trial_dir, RECOVERED_FROM: trial.number},
             constraints={"success_rate": args.min_success - metrics["success_rate"]}))  # fmt: skip
         print(f"Trial {trial.number}: its worker stopped after the training had finished; its result is recorded as "
               f"trial {len(study.trials) - 1}", flush=True)  # fmt: skip
@@ -608,8 +612,8 @@ def importances(study: optuna.Study, seed: int = 0) -> pd.DataFrame:
     explain: its column is NaN, as it is with fewer than two completed trials. A copy of an earlier trial's weights
     (``repeat_of_trial``, completed under ``--scalarize``) is counted once, as in :func:`correlations`."""
     done = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
-    if any("repeat_of_trial" in trial.user_attrs for trial in done):
-        done = [trial for trial in done if "repeat_of_trial" not in trial.user_attrs]
+    if any(REPEAT_OF in trial.user_attrs for trial in done):
+        done = [trial for trial in done if REPEAT_OF not in trial.user_attrs]
         study = optuna.create_study(directions=study.directions)  # in memory: the distinct trials alone
         study.add_trials(done)
     names = sorted({name for trial in done for name in trial.params})
@@ -633,8 +637,8 @@ def correlations(table: pd.DataFrame) -> pd.DataFrame:
     weights = [c for c in table if c.startswith("w_")]
     targets = [c for c in (*IMPORTANCE_TARGETS, *sorted(c for c in table if c.startswith(ENDING_PREFIX))) if c in table]
     done = table[table["state"] == "COMPLETE"]
-    if "repeat_of_trial" in done:
-        done = done[done["repeat_of_trial"].isna()]
+    if REPEAT_OF in done:
+        done = done[done[REPEAT_OF].isna()]
     with np.errstate(invalid="ignore", divide="ignore"):  # a constant column: NaN
         frame = done[weights + targets].astype(float).corr(method="spearman")
     return frame.loc[weights, targets].rename(index=lambda c: c.removeprefix("w_")).rename_axis("weight")
