@@ -503,16 +503,25 @@ def test_a_worker_continued_with_its_sampler_seed_does_not_replay_its_draws(tmp_
     assert tune_rewards.sampler_seed(1, 5) == tune_rewards.sampler_seed(1, 5) != tune_rewards.sampler_seed(1, 6)
 
 
-def test_the_merge_knee_config_is_the_committed_studys_knee_on_quadq_fast():
-    """zoo_configs/quadq_fast_rewards_knee.yml (compare's quadq-fast-rewards-knee): quadq_fast.yml's RampMerge-v1 entry,
-    the config the study's trials ran, with the weights of the knee point that the committed study exported."""
+FRONT_CONFIGS = [("knee", "quadq_fast_rewards_knee.yml", "quadq-fast-rewards-knee"),
+                 ("fastest", "quadq_fast_rewards_fast.yml", "quadq-fast-rewards-fast")]
+
+
+@pytest.mark.parametrize(("point", "config", "entry"), FRONT_CONFIGS)
+def test_the_merge_front_configs_are_the_committed_studys_points_on_quadq_fast(point, config, entry):
+    """zoo_configs/quadq_fast_rewards_{knee,fast}.yml (compare's quadq-fast-rewards-knee / -fast): quadq_fast.yml's
+    RampMerge-v1 entry, the config the study's trials ran, with the weights of a point of the committed study's front:
+    the knee that the study exported, and the front's shortest completion time."""
     folder = ROOT / "docs" / "results" / "tuning" / "RampMerge-v1"
-    knee = json.loads((folder / "study.json").read_text())["exported_trial"]
     front = pd.read_csv(folder / "pareto_front.csv")
-    assert front.loc[front["knee"], "number"].tolist() == [knee]
-    row = pd.read_csv(folder / "trials.csv").set_index("number").loc[knee]
-    entry = yaml.safe_load((ROOT / "zoo_configs" / "quadq_fast_rewards_knee.yml").read_text())["RampMerge-v1"]
-    weights = entry.pop("env_kwargs")["config"]["reward_weights"]
+    if point == "knee":
+        number = json.loads((folder / "study.json").read_text())["exported_trial"]
+        assert front.loc[front["knee"], "number"].tolist() == [number]
+    else:
+        number = int(front.loc[front["completion_time"].idxmin(), "number"])
+    row = pd.read_csv(folder / "trials.csv").set_index("number").loc[number]
+    zoo_entry = yaml.safe_load((ROOT / "zoo_configs" / config).read_text())["RampMerge-v1"]
+    weights = zoo_entry.pop("env_kwargs")["config"]["reward_weights"]
     assert weights == pytest.approx({name: row[f"w_{name}"] for name in RAMP_MERGE_WEIGHTS}, rel=1e-12)
-    assert entry == yaml.safe_load((ROOT / "zoo_configs" / "quadq_fast.yml").read_text())["RampMerge-v1"]
-    assert ENTRIES["quadq-fast-rewards-knee"].conf_file == "quadq_fast_rewards_knee.yml"
+    assert zoo_entry == yaml.safe_load((ROOT / "zoo_configs" / "quadq_fast.yml").read_text())["RampMerge-v1"]
+    assert ENTRIES[entry].conf_file == config

@@ -199,6 +199,8 @@ ENTRIES = {
     # quadq_fast.yml's settings with the knee point of the merge's tuning study (its trials ran QuadQ-fast): run it beside
     # "quadq-fast" to compare the paper's weights with it.
     "quadq-fast-rewards-knee": Entry("quadq", "QuadQ-fast, front's knee weights", conf_file="quadq_fast_rewards_knee.yml"),
+    # And its fastest point (trial 30), also its most successful at 50k steps: 5x the paper's slot-tracking weight.
+    "quadq-fast-rewards-fast": Entry("quadq", "QuadQ-fast, front's fast weights", conf_file="quadq_fast_rewards_fast.yml"),
     "ddpg": Entry("ddpg", "DDPG"),
     "td3": Entry("td3", "TD3"),
     "sac": Entry("sac", "SAC"),
