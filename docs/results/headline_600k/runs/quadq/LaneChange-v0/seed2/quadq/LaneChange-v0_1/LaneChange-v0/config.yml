@@ -1,0 +1,23 @@
+!!python/object/apply:collections.OrderedDict
+- - - batch_size
+    - 64
+  - - buffer_size
+    - 2000
+  - - exploration_noise_std
+    - 0.1
+  - - gamma
+    - 0.95
+  - - learning_rate
+    - 0.0005
+  - - learning_starts
+    - 100
+  - - n_timesteps
+    - 800000
+  - - policy
+    - QuadQPolicy
+  - - pretrain_steps
+    - 1000
+  - - target_update_interval
+    - 1000
+  - - tau
+    - 1.0
